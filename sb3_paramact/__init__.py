@@ -1,0 +1,40 @@
+"""Parameterised activation for DDPG/TD3 actors (Hossny et al.) as Stable-Baselines3 policies.
+
+Importing the package registers the policy names on ``TD3`` and ``DDPG``.
+"""
+
+from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
+from sb3_paramact.policies import (
+    POLICY_ALIASES,
+    ClassicTanhActor,
+    ClassicTanhPolicy,
+    CnnClassicTanhPolicy,
+    CnnParamTanhPolicy,
+    MultiInputClassicTanhPolicy,
+    MultiInputParamTanhPolicy,
+    ParamTanhActor,
+    ParamTanhPolicy,
+)
+from sb3_paramact.registration import register_policies
+
+__version__ = "0.1.0"
+
+register_policies()
+
+__all__ = [
+    "POLICY_ALIASES",
+    "ClassicTanh",
+    "ClassicTanhActor",
+    "ClassicTanhPolicy",
+    "CnnClassicTanhPolicy",
+    "CnnParamTanhPolicy",
+    "MultiInputClassicTanhPolicy",
+    "MultiInputParamTanhPolicy",
+    "ParamTanh",
+    "ParamTanhActor",
+    "ParamTanhPolicy",
+    "__version__",
+    "param_sigmoid",
+    "param_tanh",
+    "register_policies",
+]

@@ -1,0 +1,38 @@
+"""The ``sb3-paramact`` command: dispatches ``sb3-paramact <command> ...`` to the module of that command."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# command -> (module exposing ``main(argv: list[str] | None) -> int``, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "compare": ("sb3_paramact.compare", "train both actor variants side by side and report the paper's tables"),
+    "adapt": ("sb3_paramact.adapt", "change the actuators of a trained model and measure how each variant adapts"),
+    "hyperparams": ("sb3_paramact.zoo", "print the path of the packaged rl-zoo3 hyperparameter files"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: sb3-paramact <command> [options]", "", "commands:"]
+    lines += [f"  {name:<12} {text}" for name, (_, text) in COMMANDS.items()]
+    lines += ["", "Run 'sb3-paramact <command> --help' for the options of a command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``sb3-paramact``; returns the process exit code."""
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    if args[0] not in COMMANDS:
+        print(f"sb3-paramact: unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}", file=sys.stderr)
+        print(_usage(), file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[args[0]][0])
+    return int(module.main(args[1:]) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
