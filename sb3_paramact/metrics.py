@@ -36,12 +36,14 @@ def caps_smoothness(actions: np.ndarray, fs: float = 1.0) -> float:
     where ``X = FFT(a)``; the result is the mean over dimensions. As in the CAPS reference code, the
     bins are the first ``N // 2`` of the FFT (the Nyquist bin is left out); the frequencies are the
     exact bin frequencies. A constant scores 0 (all amplitude at ``f = 0``); a sine of amplitude ``A``
-    on bin ``m`` scores ``2 A f_m / (n f_s)``.
+    on bin ``m`` scores ``2 A f_m / (n f_s)``. Since ``f_i / f_s = i / N``, the value does not depend on
+    ``fs``; the argument keeps the formula's form.
 
     :param actions: Actions of one episode, shape ``(T,)`` or ``(T, n_dims)``, ``T >= 2``
     :param fs: Sampling frequency in Hz (control steps per second); ``1.0`` gives frequencies in cycles per step
     :return: ``Sm`` averaged over the action dimensions
     :raises ValueError: for a bad shape, fewer than two steps, non-finite actions, or ``fs <= 0``
+    :raises TypeError: if ``fs`` is not a number
     """
     if isinstance(fs, bool) or not isinstance(fs, (int, float, np.integer, np.floating)):
         raise TypeError(f"fs must be a positive number, got {fs!r}")
