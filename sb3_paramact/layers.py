@@ -6,7 +6,7 @@ Torch only: nothing here knows about SB3 or gymnasium.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import torch as th
 from torch import nn
@@ -82,7 +82,7 @@ def _reset_linear(layer: nn.Linear) -> None:
     if not _is_weight_normed(layer):
         layer.reset_parameters()
         return
-    weight = layer.parametrizations.weight  # type: ignore[union-attr]
+    weight: Any = layer.parametrizations.weight  # type: ignore[union-attr]
     with th.no_grad():
         nn.init.kaiming_uniform_(weight.original1, a=math.sqrt(5))
         weight.original0.copy_(th.linalg.vector_norm(weight.original1, dim=1, keepdim=True))

@@ -27,9 +27,7 @@ def check_action_space(action_space: spaces.Space) -> spaces.Box:
     if not isinstance(action_space, spaces.Box):
         raise TypeError(f"action_space must be a gymnasium.spaces.Box, got {action_space!r}")
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-        raise ValueError(
-            f"action_space must have finite bounds, got low={action_space.low}, high={action_space.high}"
-        )
+        raise ValueError(f"action_space must have finite bounds, got low={action_space.low}, high={action_space.high}")
     return action_space
 
 
@@ -390,33 +388,69 @@ class ClassicTanhPolicy(_HeadPolicy):
 class CnnParamTanhPolicy(ParamTanhPolicy):
     """:class:`ParamTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
 
-    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        *,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
+        )
 
 
 class MultiInputParamTanhPolicy(ParamTanhPolicy):
     """:class:`ParamTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
 
     def __init__(
-        self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any
-    ):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        *,
+        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
+        )
 
 
 class CnnClassicTanhPolicy(ClassicTanhPolicy):
     """:class:`ClassicTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
 
-    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        *,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
+        )
 
 
 class MultiInputClassicTanhPolicy(ClassicTanhPolicy):
     """:class:`ClassicTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
 
     def __init__(
-        self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor, **kwargs: Any
-    ):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        *,
+        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
+        )
 
 
 POLICY_ALIASES: dict[str, type[TD3Policy]] = {

@@ -1,0 +1,103 @@
+"""The heads' maths, initialisation, ranges, gradients and options."""
+
+import math
+
+import pytest
+import torch as th
+
+from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
+
+
+def test_param_tanh_hand_values() -> None:
+    x = th.tensor([0.0, 1.0, -2.0, 0.5])
+    k = th.tensor([2.0, 0.5, 3.0, 10.0])
+    x0 = th.tensor([0.0, 1.0, -1.0, 0.25])
+    expected = [0.0, 0.0, math.tanh(3.0 * (-2.0 + 1.0)), math.tanh(10.0 * 0.25)]
+    assert param_tanh(x, k, x0).tolist() == pytest.approx(expected, abs=1e-7)
+    assert param_sigmoid(x, k, x0).tolist() == pytest.approx(
+        [2.0 / (1.0 + math.exp(-k_ * (x_ - x0_))) - 1.0 for x_, k_, x0_ in zip(x.tolist(), k.tolist(), x0.tolist())],
+        abs=1e-6,
+    )
+
+
+@pytest.mark.parametrize("weight_norm", [False, True])
+@pytest.mark.parametrize("k_init", [1.0, 3.0])
+def test_init_is_plain_tanh(weight_norm: bool, k_init: float) -> None:
+    head = ParamTanh(3, k_range=(0.1, 25.0), k_init=k_init, weight_norm=weight_norm)
+    x = th.randn(64, 3) * 4
+    k, x0 = head.activation_parameters(x)
+    assert th.allclose(k, th.full_like(k, k_init), atol=1e-5)
+    assert th.all(x0 == 0)
+    assert th.allclose(head(x), th.tanh(k_init * x), atol=1e-6)
+
+
+def test_k_stays_in_range_for_extreme_inputs() -> None:
+    head = ParamTanh(2, k_range=(0.5, 4.0))
+    with th.no_grad():
+        head.k_layer.weight.normal_(0, 10)
+    x = th.tensor([[1e6, -1e6], [-1e6, 1e6], [0.0, 0.0]])
+    k, _ = head.activation_parameters(x)
+    assert th.all(k >= 0.5) and th.all(k <= 4.0)
+    out = head(x)
+    assert th.isfinite(out).all() and th.all(out.abs() <= 1.0)
+
+
+@pytest.mark.parametrize("squash", ["tanh", "sigmoid"])
+def test_gradients_reach_both_branches(squash: str) -> None:
+    head = ParamTanh(2, squash=squash)  # type: ignore[arg-type]
+    x = th.randn(16, 2, requires_grad=True)
+    head(x).pow(2).sum().backward()
+    for name, param in head.named_parameters():
+        assert param.grad is not None and param.grad.abs().sum() > 0, name
+    assert x.grad is not None and x.grad.abs().sum() > 0
+
+
+def test_branch_features_size() -> None:
+    head = ParamTanh(2, branch_features=5)
+    out = head(th.randn(4, 2), th.randn(4, 5))
+    assert out.shape == (4, 2)
+    assert head.k_layer.in_features == 5 and head.x0_layer.in_features == 5
+
+
+def test_parameter_count_matches_classic() -> None:
+    for n in (1, 2, 4, 17):
+        param = sum(p.numel() for p in ParamTanh(n).parameters())
+        classic = sum(p.numel() for p in ClassicTanh(n).parameters())
+        assert param == classic == 2 * (n * n + n)
+
+
+def test_reset_parameters_restores_init() -> None:
+    head = ParamTanh(2, k_init=2.0)
+    with th.no_grad():
+        for p in head.parameters():
+            p.add_(1.0)
+    head.reset_parameters()
+    x = th.randn(8, 2)
+    assert th.allclose(head(x), th.tanh(2.0 * x), atol=1e-6)
+    classic = ClassicTanh(2, weight_norm=True)
+    classic.reset_parameters()
+    assert th.isfinite(classic(x)).all()
+
+
+def test_extra_repr_names_options() -> None:
+    text = repr(ParamTanh(2, k_range=(0.2, 9.0), squash="sigmoid"))
+    assert "k_range=(0.2, 9.0)" in text and "squash='sigmoid'" in text
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        (dict(k_range=(0.0, 25.0)), ValueError, "0 < k_min < k_init < k_max"),
+        (dict(k_range=(2.0, 1.0)), ValueError, "0 < k_min < k_init < k_max"),
+        (dict(k_range=(0.1, 25.0), k_init=30.0), ValueError, "0 < k_min < k_init < k_max"),
+        (dict(k_range=(0.1, 25.0), k_init=0.1), ValueError, "0 < k_min < k_init < k_max"),
+        (dict(k_range=(0.1, float("inf"))), ValueError, "finite"),
+        (dict(k_range=(0.1, float("nan"))), ValueError, "finite"),
+        (dict(k_range=5.0), TypeError, "k_range must be a pair"),
+        (dict(k_range=(1.0, 2.0, 3.0)), TypeError, "k_range must be a pair"),
+        (dict(squash="relu"), ValueError, "squash must be one of"),
+    ],
+)
+def test_bad_options(kwargs: dict, error: type[Exception], match: str) -> None:
+    with pytest.raises(error, match=match):
+        ParamTanh(2, **kwargs)
