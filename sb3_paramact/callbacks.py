@@ -155,8 +155,15 @@ class ParamActivationCallback(BaseCallback):
         self._has_head = callable(getattr(actor, "activation_parameters", None)) and hasattr(actor, "k_range")
         if not self._has_head and not self._warned_no_head:
             self._warned_no_head = True
+            policy_class = type(self.model.policy)
+            aliases = [
+                name
+                for name, cls in self.model.policy_aliases.items()
+                if cls is policy_class and name != policy_class.__name__
+            ]
+            policy_name = policy_class.__name__ + (f" ({', '.join(aliases)})" if aliases else "")
             warnings.warn(
-                f"ParamActivationCallback: policy {type(self.model.policy).__name__} (actor "
+                f"ParamActivationCallback: policy {policy_name} (actor "
                 f"{type(actor).__name__}) has no parameterised activation head; only the "
                 f"{PREFIX}/smoothness/ tags are recorded",
                 UserWarning,
