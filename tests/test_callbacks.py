@@ -35,7 +35,9 @@ def events(log_dir: Path) -> EventAccumulator:
 
 
 def steps(accumulator: EventAccumulator, tag: str) -> list[int]:
-    return [event.step for event in accumulator.Scalars(tag)]
+    """The steps of a scalar tag, sorted (a run continued by a second learn() call has two event files,
+    whose names TensorBoard may not sort in time order)."""
+    return sorted(event.step for event in accumulator.Scalars(tag))
 
 
 def train(
@@ -55,7 +57,7 @@ def train(
 
 
 class DictPendulum(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
-    """Pendulum with a ``Dict`` observation ``{"angle": (cos, sin), "velocity": (omega,)}``; recreatable from its spec."""
+    """Pendulum with a ``Dict`` observation ``{"angle": (cos, sin), "velocity": (omega,)}``, recreatable from a spec."""
 
     def __init__(self, env: gym.Env) -> None:
         gym.utils.RecordConstructorArgs.__init__(self)
@@ -137,7 +139,7 @@ def test_short_run_and_several_learn_calls(tmp_path: Path) -> None:
     assert "rollout/ep_rew_mean" not in acc.Tags()["scalars"]
     assert steps(acc, "paramact/k_mean/a0") == [100, 200, 300]
     assert steps(acc, SMOOTHNESS_TAGS[0]) == [150, 300]
-    assert [image.step for image in acc.Images(CURVES_TAG)] == [150, 300]
+    assert sorted(image.step for image in acc.Images(CURVES_TAG)) == [150, 300]
 
 
 def test_dict_observations_and_several_envs(tmp_path: Path) -> None:
