@@ -1,0 +1,148 @@
+"""Tests of ``sb3-paramact adapt``: a tiny run end to end, resuming, a given model, and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sb3_paramact.adapt import eval_points, main
+
+QUICK = ["--preset", "quick", "--gain", "0.5", "--bias", "0.1"]
+
+
+def run_cli(*args: str, module: bool = False) -> subprocess.CompletedProcess[str]:
+    command = (
+        [sys.executable, "-m", "sb3_paramact.adapt"]
+        if module
+        else [str(Path(sys.executable).parent / "sb3-paramact"), "adapt"]
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=120, env=env)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    out = tmp_path_factory.mktemp("adapt") / "out"
+    result = run_cli(*QUICK, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    return out, result
+
+
+def test_tiny_run_produces_its_outputs(quick_run: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
+    out, result = quick_run
+    for name in ("results.csv", "summary.md", "adapt.png", "config.json"):
+        assert (out / name).is_file(), name
+    assert (out / "adapt.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| param |" in result.stdout and "| classic |" in result.stdout
+
+    with (out / "results.csv").open() as file:
+        rows = list(csv.DictReader(file))
+    for variant in ("param", "classic"):
+        for arm, steps in (
+            ("before_change", ["0"]),
+            ("no_adaptation", ["0", "100", "200"]),
+            ("head_only", ["0", "100", "200"]),
+            ("full", ["0", "100", "200"]),
+        ):
+            got = [r["adapt_step"] for r in rows if r["variant"] == variant and r["arm"] == arm]
+            assert got == steps, (variant, arm, got)
+        at_zero = {r["reward_mean"] for r in rows if r["variant"] == variant and r["adapt_step"] == "0"}
+        assert len(at_zero) == 2  # before the change; and right after, shared by the three arms
+
+    records = {p.stem: json.loads(p.read_text()) for p in (out / "runs").glob("*.json")}
+    assert sorted(records) == sorted(
+        f"{v}__seed1__{arm}" for v in ("param", "classic") for arm in ("baseline", "head_only", "full")
+    )
+    head, full = records["param__seed1__head_only"], records["param__seed1__full"]
+    assert head["trunk_unchanged"] is True and full["trunk_unchanged"] is False
+    assert head["trainable_parameters"]["actor_trainable"] == 4  # Pendulum: two 1x1 layers with biases
+    assert full["trainable_parameters"]["actor_frozen"] == 0
+    assert head["config"]["response"] == {"gain": 0.5, "bias": 0.1}
+    assert {"sb3_paramact", "stable_baselines3", "torch", "gymnasium"} <= set(head["versions"])
+    assert [point["step"] for point in head["curve"]] == [100, 200]
+    assert len(head["curve"][0]["episodes"]) == 2
+    assert records["classic__seed1__head_only"]["trainable_parameters"]["actor_trainable"] == 4
+
+
+def test_rerun_redoes_nothing_and_a_lost_cell_is_redone(
+    quick_run: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
+    out, _ = quick_run
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    model = out / "models" / "param__seed1.zip"
+    model_time = model.stat().st_mtime_ns
+    lost = out / "runs" / "classic__seed1__full.json"
+    lost_record = json.loads(lost.read_text())
+    lost.unlink()
+
+    result = run_cli(*QUICK, "--out", str(out), module=True)
+    assert result.returncode == 0, result.stderr
+    assert "training" not in result.stdout
+    assert "classic seed 1 full: step 200" in result.stdout
+    assert "head_only: step" not in result.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    assert {k: v for k, v in after.items() if k != lost.name} == {k: v for k, v in before.items() if k != lost.name}
+    assert model.stat().st_mtime_ns == model_time
+    # the redone cell starts from the same saved model with the same seed: the same result
+    assert json.loads(lost.read_text())["curve"] == lost_record["curve"]
+
+    changed = run_cli(*QUICK[:-2], "--out", str(out))
+    assert changed.returncode == 2
+    assert "different configuration" in changed.stderr and "response" in changed.stderr
+
+
+def test_given_model_infers_its_variant(
+    quick_run: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path
+) -> None:
+    model = quick_run[0] / "models" / "classic__seed1.zip"
+    result = run_cli("--preset", "quick", "--time-constant", "3", "--model", str(model), "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert "training" not in result.stdout
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["variants"] == ["classic"] and config["models"] == {"classic": str(model.resolve())}
+    assert sorted(p.stem for p in (tmp_path / "runs").glob("*.json")) == [
+        "classic__seed1__baseline",
+        "classic__seed1__full",
+        "classic__seed1__head_only",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--gain", "0.5", "--algo", "sac"], "--algo must be one of ['ddpg', 'td3']"),
+        (["--gain", "0.5", "--env", "CartPole-v1"], "--env must be one of ['Pendulum-v1'"),
+        ([], "at least one of --gain, --bias"),
+        (["--gain", "0.5,1"], "gain must be one number or 1"),
+        (["--time-constant", "-1"], "time_constant (in steps) must be >= 0"),
+        (["--saturation", "3"], "saturation must lie within the action bounds"),
+        (["--gain", "x"], "--gain must be a number"),
+        (["--gain", "0.5", "--variants", "param,tanh"], "--variants must be distinct entries of ['classic', 'param']"),
+        (["--gain", "0.5", "--seeds", "1,a"], "--seeds must be a comma list of integers"),
+        (["--gain", "0.5", "--adapt-steps", "0"], "--adapt-steps must be an integer >= 1"),
+        (["--gain", "0.5", "--eval-every", "500", "--adapt-steps", "100"], "must not exceed --adapt-steps"),
+        (["--gain", "0.5", "--hyperparams", "learning_rat=1"], "unknown override key(s) ['learning_rat']"),
+        (["--gain", "0.5", "--hyperparams", "batch_size"], "KEY=VALUE"),
+        (["--gain", "0.5", "--model", "missing.zip"], "is not a file"),
+    ],
+)
+def test_bad_input_fails_before_training(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_eval_points() -> None:
+    assert eval_points(1000, 250) == [250, 500, 750, 1000]
+    assert eval_points(1000, 300) == [300, 600, 900, 1000]
+    assert eval_points(5, 5) == [5]
