@@ -349,7 +349,12 @@ def _draw_curves(
     n_panels = len(names)
     n_cols = min(n_panels, 4)
     n_rows = -(-n_panels // n_cols)
-    fig = MplFigure(figsize=(max(3.2, 2.6 * n_cols), 0.3 + 2.2 * n_rows), dpi=72, layout="constrained")
+    # A fixed layout: matplotlib's automatic layouts cost more than drawing the curves.
+    width, height = max(3.2, 2.6 * n_cols), 0.5 + 2.2 * n_rows
+    fig = MplFigure(figsize=(width, height), dpi=72)
+    fig.subplots_adjust(
+        left=0.45 / width, right=0.97, bottom=0.3 / height, top=1 - 0.6 / height, wspace=0.3, hspace=0.45
+    )
     canvas = FigureCanvasAgg(fig)
     colours = colormaps["viridis_r"](progress)
     for i, name in enumerate(names):
