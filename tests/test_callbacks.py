@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 import subprocess
@@ -268,3 +269,17 @@ def test_actuator_names_must_match_action_dims() -> None:
     callback = ParamActivationCallback(actuator_names=["hip", "knee"])
     with pytest.raises(ValueError, match="2 names but the action space has 1"):
         callback.init_callback(model)
+
+
+def test_example_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    path = Path(__file__).parents[1] / "examples" / "tensorboard_inspect.py"
+    spec = importlib.util.spec_from_file_location("tensorboard_inspect", path)
+    assert spec is not None and spec.loader is not None
+    example = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, example)  # dataclasses look their module up
+    spec.loader.exec_module(example)
+    arguments = ["--steps", "200", "--log-freq", "100", "--figure-freq", "200", "--log-dir", str(tmp_path)]
+    run_dir = example.main(arguments)
+    assert steps(events(run_dir), "paramact/k_mean/torque") == [100, 200]
+    out = capsys.readouterr().out
+    assert "image     paramact/curves" in out and "tensorboard --logdir" in out
