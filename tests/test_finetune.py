@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,7 @@ from sb3_paramact.finetune import (
     unfreeze,
 )
 
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 MODEL_LIST = [TD3, DDPG]
 POLICIES = [
     ("ParamTanhPolicy", {}),
@@ -173,3 +176,17 @@ def test_shared_features_extractor_must_be_frozen_explicitly() -> None:
         assert th.equal(b, a)
     unfreeze(model)
     assert set(optimizer_parameter_ids(model.critic.optimizer)) == {id(p) for p in model.critic.parameters()}
+
+
+def test_actuator_wear_example_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    spec = importlib.util.spec_from_file_location("actuator_wear", EXAMPLES / "actuator_wear.py")
+    assert spec is not None and spec.loader is not None
+    example = importlib.util.module_from_spec(spec)
+    sys.modules["actuator_wear"] = example  # dataclasses look their module up
+    spec.loader.exec_module(example)
+    settings = example.Settings(train_steps=200, adapt_steps=100, net_arch=[8], replace_at_step=40, test_seeds=(1,))
+    results = example.main(settings)
+    assert set(results) == {"healthy", "replaced, no adaptation", "replaced, head-only fine-tuned"}
+    output = capsys.readouterr().out
+    assert "env step    40: gain 0.600" in output and "env step     0: gain 1.000" in output
+    assert "trains 4 of" in output
