@@ -1,0 +1,345 @@
+"""The comparison's outputs: per-run and per-episode records, ``summary.json``, ``report.md`` and figures.
+
+Everything here is recomputed from the finished records on disk, so the report always matches them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from sb3_paramact.experiments.spec import RunSpec
+from sb3_paramact.layers import param_sigmoid, param_tanh
+from sb3_paramact.runstore import RunStore, atomic_write_bytes, atomic_write_text
+from sb3_paramact.stats import MeanStd, compare_variants, t_interval
+
+NEW, BASELINE = "param", "classic"
+LABELS = {NEW: "Learnable Tanh (param)", BASELINE: "Classic Tanh"}
+COLOURS = {NEW: "tab:blue", BASELINE: "tab:orange"}
+EPISODE_COLUMNS = (
+    "run_id",
+    "env_id",
+    "algo",
+    "variant",
+    "seed",
+    "trial",
+    "episode",
+    "test_seed",
+    "reward",
+    "length",
+    "step_reward",
+    "caps_sm",
+    "mean_abs_delta",
+)
+
+
+def actuator_names(settings: dict[str, Any], n: int) -> list[str]:
+    """The ``actuator_names`` of the settings' ``ParamActivationCallback`` entry, else ``a0, a1, ...``."""
+    entries = settings.get("callback") or []
+    for entry in entries if isinstance(entries, list) else [entries]:
+        if isinstance(entry, dict):
+            for kwargs in entry.values():
+                names = (kwargs or {}).get("actuator_names")
+                if names is not None and len(names) == n:
+                    return [str(name) for name in names]
+    return [f"a{i}" for i in range(n)]
+
+
+def _png(figure: Figure) -> bytes:
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    return buffer.getvalue()
+
+
+def episode_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per test episode of every record."""
+    rows = []
+    for record in records:
+        spec = record["spec"]
+        for episode in record["episodes"]:
+            row = {key: spec[key] for key in ("env_id", "algo", "variant", "seed")}
+            rows.append({"run_id": record["run_id"], **row, **episode})
+    return rows
+
+
+def _by_env_variant(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for record in sorted(records, key=lambda r: (r["spec"]["env_id"], r["spec"]["variant"], r["spec"]["seed"])):
+        grouped.setdefault(record["spec"]["env_id"], {}).setdefault(record["spec"]["variant"], []).append(record)
+    return grouped
+
+
+def _curve_band(runs: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Mean and 95 % t-interval over seeds of the evaluation reward, at the steps all seeds share."""
+    steps = sorted(set.intersection(*[{p["timestep"] for p in run["curve"]} for run in runs]))
+    rows: dict[str, list[float]] = {"timestep": [], "mean": [], "low": [], "high": []}
+    for step in steps:
+        values = [next(p["mean"] for p in run["curve"] if p["timestep"] == step) for run in runs]
+        mean, low, high = t_interval(values)
+        for key, value in zip(("timestep", "mean", "low", "high"), (step, mean, low, high)):
+            rows[key].append(float(value))
+    return rows
+
+
+def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int = 2000) -> dict[str, Any]:
+    """The numbers of one environment's section of the report."""
+    summary: dict[str, Any] = {"variants": {}}
+    runs: list[dict[str, Any]]
+    for variant, runs in by_variant.items():
+        episodes = [e for run in runs for e in run["episodes"]]
+        summary["variants"][variant] = {
+            "runs": len(runs),
+            "seeds": [run["spec"]["seed"] for run in runs],
+            "episodes": len(episodes),
+            "episode_reward": vars(MeanStd.of([e["reward"] for e in episodes])),
+            "step_reward": vars(MeanStd.of([e["step_reward"] for e in episodes])),
+            "caps_sm": vars(MeanStd.of([e["caps_sm"] for e in episodes])),
+            "mean_abs_delta": vars(MeanStd.of([e["mean_abs_delta"] for e in episodes])),
+            "seed_scores": [float(np.mean([e["reward"] for e in run["episodes"]])) for run in runs],
+            "best_timestep": [run["best_timestep"] for run in runs],
+            "curve": _curve_band(runs),
+        }
+    if NEW in by_variant and BASELINE in by_variant:
+        tested = {v: [e for run in by_variant[v] for e in run["episodes"]] for v in (NEW, BASELINE)}
+        comparison = compare_variants(
+            {v: np.array([e["reward"] for e in tested[v]]) for v in (NEW, BASELINE)},
+            {v: np.array([e["step_reward"] for e in tested[v]]) for v in (NEW, BASELINE)},
+            {v: np.array(summary["variants"][v]["seed_scores"]) for v in (NEW, BASELINE)},
+            new=NEW,
+            baseline=BASELINE,
+            reps=reps,
+        )
+        summary["comparison"] = comparison.to_dict()
+    return summary
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
+
+
+def _mean_std(stats: dict[str, float], digits: int = 2) -> str:
+    return f"{_fmt(stats['mean'], digits)} ± {_fmt(stats['std'], digits)}"
+
+
+def _interval(point: float, low: float, high: float, digits: int = 2) -> str:
+    return f"{_fmt(point, digits)} [{_fmt(low, digits)}, {_fmt(high, digits)}]"
+
+
+def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> list[str]:
+    envs = list(summaries)
+    lines = [f"### {title}", "", "| | " + " | ".join(f"`{env}`" for env in envs) + " |", "|---" * (len(envs) + 1) + "|"]
+    for variant in (BASELINE, NEW):
+        cells = [
+            _mean_std(summaries[env]["variants"][variant][key]) if variant in summaries[env]["variants"] else "not run"
+            for env in envs
+        ]
+        lines.append(f"| {LABELS[variant]} | " + " | ".join(cells) + " |")
+    improvement_key = "episode_improvement" if key == "episode_reward" else "step_improvement"
+    cells = [
+        f"{_fmt(summaries[env]['comparison'][improvement_key])} %" if "comparison" in summaries[env] else "n/a"
+        for env in envs
+    ]
+    return [*lines, "| Improvement | " + " | ".join(cells) + " |", ""]
+
+
+def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
+    variants = summary["variants"]
+    present = [v for v in (BASELINE, NEW) if v in variants]
+    lines = [
+        f"## `{env}`",
+        "",
+        "| | " + " | ".join(LABELS[v] for v in present) + " |",
+        "|---" * (len(present) + 1) + "|",
+    ]
+
+    def row(name: str, cells: list[str]) -> None:
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+
+    row("runs (seeds)", [f"{variants[v]['runs']} ({', '.join(map(str, variants[v]['seeds']))})" for v in present])
+    row("test episodes", [str(variants[v]["episodes"]) for v in present])
+    row("per-seed mean test reward", [", ".join(_fmt(s, 1) for s in variants[v]["seed_scores"]) for v in present])
+    comparison = summary.get("comparison")
+    if comparison:
+        row("IQM of per-seed scores [95 % CI]", [_interval(*comparison["iqm"][v]) for v in present])
+    row("CAPS smoothness Sm (lower is smoother)", [_mean_std(variants[v]["caps_sm"], 4) for v in present])
+    row("mean abs action change per step", [_mean_std(variants[v]["mean_abs_delta"], 4) for v in present])
+    row("best checkpoint step per seed", [", ".join(map(str, variants[v]["best_timestep"])) for v in present])
+    lines.append("")
+    if comparison:
+        p_low, p_high = comparison["probability_of_improvement"][1:]
+        lines += [
+            f"- Probability of improvement P(param > classic) over seeds: "
+            f"{_fmt(comparison['probability_of_improvement'][0])} [95 % CI {_fmt(p_low)}, {_fmt(p_high)}]",
+            f"- Welch t-test on the per-seed scores (n = {variants[NEW]['runs']} vs {variants[BASELINE]['runs']}): "
+            f"p = {_fmt(comparison['welch_p'], 4)}",
+            f"- Improvement of param over classic: episode reward {_fmt(comparison['episode_improvement'])} %, "
+            f"step reward {_fmt(comparison['step_improvement'])} %",
+            "",
+        ]
+    else:
+        lines += ["Only one variant has finished runs here: no comparison.", ""]
+    lines += [
+        f"![training curves](figures/{env}_training.png)",
+        f"![reward distributions](figures/{env}_rewards.png)",
+        f"![action traces](figures/{env}_actions.png)",
+    ]
+    if NEW in variants:
+        lines.append(f"![learned activation curves](figures/{env}_activation.png)")
+    return [*lines, ""]
+
+
+def _training_figure(env: str, summary: dict[str, Any]) -> Figure:
+    fig = Figure(figsize=(6, 3.6), layout="constrained")
+    ax = fig.add_subplot()
+    for variant, data in summary["variants"].items():
+        curve = data["curve"]
+        ax.plot(curve["timestep"], curve["mean"], color=COLOURS.get(variant), label=f"{LABELS[variant]} (mean)")
+        low, high = np.array(curve["low"], float), np.array(curve["high"], float)
+        if np.isfinite(low).all():
+            ax.fill_between(curve["timestep"], low, high, color=COLOURS.get(variant), alpha=0.2, label="95 % CI")
+    ax.set(xlabel="environment steps", ylabel="evaluation episode reward", title=f"{env}: sample efficiency")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def _rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
+    fig = Figure(figsize=(8, 3.2), layout="constrained")
+    for i, (key, label) in enumerate((("reward", "episode reward"), ("step_reward", "step reward"))):
+        ax = fig.add_subplot(1, 2, i + 1)
+        values = {v: [r[key] for r in rows if r["variant"] == v] for v in (BASELINE, NEW)}
+        finite = [x for vs in values.values() for x in vs]
+        bins: Any = np.linspace(min(finite), max(finite), 31) if finite and min(finite) < max(finite) else 10
+        for variant, data in values.items():
+            if data:
+                ax.hist(data, bins=bins, alpha=0.5, color=COLOURS[variant], label=LABELS[variant])
+        ax.set(xlabel=label, ylabel="test episodes", title=f"{env}: {label}")
+        ax.legend(fontsize=7)
+    return fig
+
+
+def _best_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    return max(runs, key=lambda run: run["test_mean_reward"])
+
+
+def _load_trace(out_dir: Path, run_id: str) -> dict[str, np.ndarray]:
+    with np.load(out_dir / "runs" / run_id / "trace.npz") as data:
+        return {key: data[key] for key in data.files}
+
+
+def _actions_figure(env: str, traces: dict[str, tuple[dict[str, Any], dict[str, np.ndarray]]]) -> Figure:
+    n = next(iter(traces.values()))[1]["actions"].shape[1]
+    names = actuator_names(next(iter(traces.values()))[0]["spec"]["settings"], n)
+    fig = Figure(figsize=(7, 1.2 + 1.6 * n), layout="constrained")
+    for i, name in enumerate(names):
+        ax = fig.add_subplot(n, 1, i + 1)
+        for variant, (run, trace) in traces.items():
+            label = f"{LABELS[variant]}, seed {run['spec']['seed']} (episode reward {trace['rewards'].sum():.1f})"
+            ax.plot(trace["actions"][:, i], color=COLOURS[variant], lw=1, label=label)
+        ax.set(ylabel=name)
+        if i == 0:
+            ax.set_title(f"{env}: actions of the best models on the same test episode", fontsize=9)
+            ax.legend(fontsize=7)
+    ax.set(xlabel="step")
+    return fig
+
+
+def _activation_figure(env: str, run: dict[str, Any], trace: dict[str, np.ndarray]) -> Figure:
+    k, x0 = trace["k"], trace["x0"]
+    names = actuator_names(run["spec"]["settings"], k.shape[1])
+    squash_name = run["spec"]["settings"].get("policy_kwargs", {}).get("squash", "tanh")
+    squash = param_sigmoid if squash_name == "sigmoid" else param_tanh
+    k_min, k_max = (float(v) for v in trace["k_range"])
+    import torch as th
+    from matplotlib import colormaps
+
+    colours = colormaps["viridis_r"](np.linspace(0, 1, len(k)))
+    fig = Figure(figsize=(max(5.0, 2.8 * len(names) + 0.5), 3.2), layout="constrained")
+    for i, name in enumerate(names):
+        ax = fig.add_subplot(1, len(names), i + 1)
+        limit = max(3.0, float(np.abs(x0[:, i]).max()) + 1.0)
+        x = th.linspace(-limit, limit, 101)
+        step = max(1, len(k) // 40)
+        for t in range(0, len(k), step):
+            y = squash(x, th.tensor(float(k[t, i])), th.tensor(float(x0[t, i]))).numpy()
+            ax.plot(x.numpy(), y, color=colours[t], lw=0.8)
+        for slope in (k_min, k_max):
+            ax.plot(x.numpy(), squash(x, th.tensor(slope), th.tensor(0.0)).numpy(), ":", color="grey", lw=0.8)
+        ax.plot(x.numpy(), np.tanh(x.numpy()), "--", color="black", lw=0.8)
+        ax.set(title=name, xlabel="pre-action x", ylim=(-1.05, 1.05))
+    fig.suptitle(
+        f"{env}: learned activation along test episode 0, seed {run['spec']['seed']}\n"
+        "bright = start, dark = end; dashed: tanh(x); dotted: k_min and k_max",
+        fontsize=8,
+    )
+    return fig
+
+
+def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any], reps: int = 2000) -> Path:
+    """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``report.md`` and ``figures/`` for the grid.
+
+    :param out_dir: The comparison's output folder
+    :param specs: The grid; runs without a finished record are listed as missing
+    :param header: Command, preset and settings to state at the top of the report
+    :param reps: Bootstrap repetitions
+    :return: The path of ``report.md``
+    """
+    store = RunStore(out_dir / "records")
+    records = [store.load(spec.run_id) for spec in specs if store.is_done(spec.run_id)]
+    missing = [spec.run_id for spec in specs if not store.is_done(spec.run_id)]
+    rows = episode_rows(records)
+
+    lines_jsonl = [json.dumps({k: v for k, v in r.items() if k != "episodes"}, sort_keys=True) for r in records]
+    atomic_write_text(out_dir / "runs.jsonl", "".join(line + "\n" for line in lines_jsonl))
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out_dir / "episodes.csv", text.getvalue())
+
+    grouped = _by_env_variant(records)
+    summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
+    atomic_write_text(out_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
+
+    for env, by_variant in grouped.items():
+        env_rows = [r for r in rows if r["env_id"] == env]
+        figures = {"training": _training_figure(env, summaries[env]), "rewards": _rewards_figure(env, env_rows)}
+        traces = {
+            v: (run, _load_trace(out_dir, run["run_id"])) for v, runs in by_variant.items() for run in [_best_run(runs)]
+        }
+        figures["actions"] = _actions_figure(env, traces)
+        if NEW in traces and "k" in traces[NEW][1]:
+            figures["activation"] = _activation_figure(env, *traces[NEW])
+        for name, figure in figures.items():
+            atomic_write_bytes(out_dir / "figures" / f"{env}_{name}.png", _png(figure))
+
+    lines = ["# sb3-paramact comparison: parameterised vs classic tanh actor head", ""]
+    lines += [f"- {key}: `{value}`" for key, value in header.items()]
+    lines += [
+        f"- finished runs: {len(records)} of {len(specs)}"
+        + (f"; missing or failed: {', '.join(missing)}" if missing else ""),
+        "",
+        "Episode reward: sum of rewards of a test episode (capped at the protocol's max steps). Step reward: "
+        "episode reward divided by episode length. Mean ± std over all test episodes of all seeds (the "
+        "paper's Tables 1 and 2). IQM, probability of improvement and the Welch test use one score per "
+        "training seed (its best model's mean test reward), the unit that is independent. Smoothness is "
+        "measured on the actions scaled to [-1, 1], per test episode.",
+        "",
+    ]
+    if summaries:
+        lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries)
+        lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)
+    for env, summary in summaries.items():
+        lines += _env_section(env, summary)
+    report = out_dir / "report.md"
+    atomic_write_text(report, "\n".join(lines))
+    return report

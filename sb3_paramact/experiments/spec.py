@@ -1,0 +1,72 @@
+"""What one run of the comparison grid is: a frozen, hashable description, and its seeds."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+# Seeds of evaluation episodes, kept apart from each other and from the training seeds (0, 1, ...):
+# checkpoint selection during training uses EVAL_SEED_BASE + i, the final test TEST_SEED_BASE + j.
+EVAL_SEED_BASE = 10_000
+TEST_SEED_BASE = 1_000_000
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run and its test protocol.
+
+    :param env_id: Gymnasium id
+    :param algo: ``"ddpg"`` or ``"td3"``
+    :param variant: ``"param"`` or ``"classic"``
+    :param seed: Training seed
+    :param settings: The registry's settings for this run (with overrides), rl-zoo3 style
+    :param n_timesteps: Training budget in environment steps
+    :param eval_freq: Environment steps between two checkpoint evaluations
+    :param eval_episodes: Episodes per checkpoint evaluation
+    :param trials: Test trials of the best checkpoint
+    :param episodes: Episodes per test trial
+    :param max_steps: Cap on every evaluation and test episode's length
+    """
+
+    env_id: str
+    algo: str
+    variant: str
+    seed: int
+    settings: dict[str, Any] = field(hash=False, compare=True)
+    n_timesteps: int
+    eval_freq: int
+    eval_episodes: int
+    trials: int
+    episodes: int
+    max_steps: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunSpec:
+        return cls(**data)
+
+    @property
+    def config_hash(self) -> str:
+        """A short hash of every field: a changed setting makes a new run, an unchanged one is reused."""
+        text = json.dumps(self.to_dict(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.env_id}__{self.algo}__{self.variant}__seed{self.seed}__{self.config_hash}"
+
+    @property
+    def eval_seeds(self) -> list[int]:
+        return [EVAL_SEED_BASE + i for i in range(self.eval_episodes)]
+
+    def test_seed(self, trial: int, episode: int) -> int:
+        """The reset seed of test episode ``episode`` of trial ``trial``: the same for every run."""
+        return TEST_SEED_BASE + trial * self.episodes + episode
+
+    @property
+    def test_seeds(self) -> list[int]:
+        return [self.test_seed(t, e) for t in range(self.trials) for e in range(self.episodes)]

@@ -1,0 +1,216 @@
+"""One run of the grid: train with periodic evaluation, keep the best checkpoint, test it, trace one episode.
+
+The run works in a folder of its own and returns its files as bytes with its record, so the same code
+serves a local process pool and a Ray cluster whose workers do not share the driver's disk.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import platform
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from sb3_paramact.evaluation import BatchedPolicy, evaluate_episodes
+from sb3_paramact.experiments.spec import RunSpec
+from sb3_paramact.metrics import caps_smoothness, mean_abs_delta
+from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model
+
+VERSIONED_PACKAGES = ("sb3-paramact", "stable-baselines3", "torch", "gymnasium", "numpy", "rl-zoo3")
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of Python and of the packages that decide a run's result."""
+    versions = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in VERSIONED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+@dataclass
+class RunOutput:
+    """What a finished (or failed) run hands back to the driver.
+
+    :param run_id: The run's id
+    :param record: The run's JSON record (None if it failed)
+    :param files: Relative path -> content, to be written under the output folder
+    :param error: The traceback of a failed run
+    """
+
+    run_id: str
+    record: dict[str, Any] | None
+    files: dict[str, bytes] = field(default_factory=dict)
+    error: str | None = None
+
+
+class BestCheckpointCallback(BaseCallback):
+    """Every ``spec.eval_freq`` steps, evaluate the deterministic policy and save it when it is the best so far.
+
+    :param spec: The run (evaluation seeds, episode cap, env id)
+    :param save_path: Where the best model is saved (``.zip``)
+    """
+
+    def __init__(self, spec: RunSpec, save_path: Path) -> None:
+        super().__init__()
+        self.spec = spec
+        self.save_path = save_path
+        self.curve: list[dict[str, float]] = []
+        self.best_mean = -np.inf
+        self.best_timestep = -1
+
+    def _evaluate(self) -> None:
+        results = evaluate_episodes(
+            self.model,
+            self.spec.env_id,
+            self.spec.eval_seeds,
+            max_steps=self.spec.max_steps,
+            env_kwargs=self.spec.settings.get("env_kwargs"),
+        )
+        rewards = np.array([r.reward for r in results])
+        mean = float(rewards.mean())
+        self.curve.append({"timestep": int(self.num_timesteps), "mean": mean, "std": float(rewards.std())})
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/std_reward", float(rewards.std()))
+        # As SB3's EvalCallback does: write now, at this step, not at the next episode-based dump.
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(self.num_timesteps)
+        if mean > self.best_mean:
+            self.best_mean, self.best_timestep = mean, int(self.num_timesteps)
+            self.model.save(self.save_path)
+
+    def _on_training_start(self) -> None:
+        self._evaluate()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.spec.eval_freq == 0:
+            self._evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.curve or self.curve[-1]["timestep"] != self.num_timesteps:
+            self._evaluate()
+
+
+def _episode_record(spec: RunSpec, index: int, result: Any, model: BaseAlgorithm) -> dict[str, Any]:
+    """One test episode's row; smoothness is measured on the actions scaled to [-1, 1], as in the callback."""
+    trial, episode = divmod(index, spec.episodes)
+    scaled = model.policy.scale_action(result.actions)
+    return {
+        "trial": trial,
+        "episode": episode,
+        "test_seed": result.seed,
+        "reward": result.reward,
+        "length": result.length,
+        "step_reward": result.reward / max(result.length, 1),
+        "caps_sm": caps_smoothness(scaled),
+        "mean_abs_delta": mean_abs_delta(scaled),
+    }
+
+
+def trace_episode(model: BaseAlgorithm, spec: RunSpec) -> dict[str, np.ndarray]:
+    """Run test episode 0 again, recording observations, actions and (for a ParamTanh actor) ``k`` and ``x0``."""
+    import gymnasium as gym
+
+    env = gym.make(spec.env_id, **(spec.settings.get("env_kwargs") or {}))
+    act = BatchedPolicy(model.policy)
+    obs, _ = env.reset(seed=spec.test_seed(0, 0))
+    observations, actions, rewards = [], [], []
+    for _ in range(spec.max_steps):
+        action = act(obs[None])[0]
+        observations.append(obs)
+        actions.append(action)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rewards.append(float(reward))
+        if terminated or truncated:
+            break
+    env.close()
+    trace: dict[str, np.ndarray] = {
+        "observations": np.asarray(observations, np.float32),
+        "actions": np.asarray(actions, np.float32),
+        "rewards": np.asarray(rewards, np.float64),
+    }
+    actor: Any = model.policy.actor  # type: ignore[union-attr]
+    if hasattr(actor, "activation_parameters"):
+        with th.no_grad():
+            obs_tensor, _ = model.policy.obs_to_tensor(trace["observations"])
+            k, x0 = actor.activation_parameters(obs_tensor)
+        trace["k"], trace["x0"] = k.cpu().numpy(), x0.cpu().numpy()
+        trace["k_range"] = np.asarray(actor.k_range, np.float64)
+    return trace
+
+
+def _read_tree(root: Path, prefix: str) -> dict[str, bytes]:
+    return {
+        f"{prefix}/{path.relative_to(root).as_posix()}": path.read_bytes()
+        for path in sorted(root.rglob("*"))
+        if path.is_file()
+    }
+
+
+def execute_run(spec: RunSpec, torch_threads: int = 1) -> RunOutput:
+    """Train, select, test and trace one run; never raises (a failure comes back as ``RunOutput.error``)."""
+    th.set_num_threads(torch_threads)
+    try:
+        with tempfile.TemporaryDirectory(prefix="sb3-paramact-run-") as tmp:
+            return _execute(spec, Path(tmp))
+    except Exception:
+        return RunOutput(spec.run_id, None, error=traceback.format_exc())
+
+
+def _execute(spec: RunSpec, work: Path) -> RunOutput:
+    start = time.time()
+    run_id = spec.run_id
+    model = build_model(spec.algo, spec.env_id, spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
+    best_path = work / "best_model.zip"
+    checkpoint = BestCheckpointCallback(spec, best_path)
+    callbacks = CallbackList([*build_callbacks(spec.settings), checkpoint])
+    model.learn(spec.n_timesteps, callback=callbacks, tb_log_name=run_id)
+    train_seconds = time.time() - start
+
+    best = ALGO_CLASSES[spec.algo].load(best_path, device="cpu")
+    results = evaluate_episodes(
+        best,
+        spec.env_id,
+        spec.test_seeds,
+        max_steps=spec.max_steps,
+        env_kwargs=spec.settings.get("env_kwargs"),
+    )
+    episodes = [_episode_record(spec, i, r, best) for i, r in enumerate(results)]
+    trace = trace_episode(best, spec)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **trace)  # type: ignore[arg-type]
+
+    record = {
+        "run_id": run_id,
+        "spec": spec.to_dict(),
+        "policy_class": type(best.policy).__name__,
+        "versions": library_versions(),
+        "command": " ".join(sys.argv),
+        "train_seconds": train_seconds,
+        "total_seconds": time.time() - start,
+        "curve": checkpoint.curve,
+        "best_timestep": checkpoint.best_timestep,
+        "best_eval_mean": checkpoint.best_mean,
+        "test_mean_reward": float(np.mean([e["reward"] for e in episodes])),
+        "episodes": episodes,
+        "pid": os.getpid(),
+    }
+    files = {f"runs/{run_id}/best_model.zip": best_path.read_bytes(), f"runs/{run_id}/trace.npz": buffer.getvalue()}
+    if (work / "tb").is_dir():
+        files.update(_read_tree(work / "tb", "tb"))
+    return RunOutput(run_id, record, files)

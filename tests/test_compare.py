@@ -1,0 +1,171 @@
+"""``sb3-paramact compare`` end to end on a tiny grid, its resumption, its faults and its bad input."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from sb3_paramact.compare import build_parser, grid_from_args, main
+from sb3_paramact.experiments.backends import run_grid
+from sb3_paramact.experiments.spec import RunSpec
+from sb3_paramact.runstore import RunStore
+
+TINY = [
+    "--seeds", "2",
+    "--n-timesteps", "300",
+    "--trials", "2",
+    "--episodes", "1",
+    "--max-steps", "60",
+    "--eval-freq", "150",
+    "--eval-episodes", "2",
+    "--set", "learning_starts=100",
+    "--set", "policy_kwargs={net_arch: [8]}",
+    "--set", "callback=[{sb3_paramact.callbacks.ParamActivationCallback: "
+    "{log_freq: 100, figure_freq: 150, actuator_names: [torque]}}]",
+    "--bootstrap-reps", "200",
+]  # fmt: skip
+
+
+def _records(out: Path) -> list[Path]:
+    return sorted((out / "records").glob("*.json")) if (out / "records").is_dir() else []
+
+
+def test_tiny_grid_end_to_end_with_interruption(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    command = [sys.executable, "-m", "sb3_paramact.compare", *TINY, "--workers", "1", "--out", str(out)]
+    # Interrupt the first invocation as soon as one run has finished.
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 240
+    while not _records(out) and time.time() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    first = {p.name: p.stat().st_mtime_ns for p in _records(out)}
+    assert 1 <= len(first) < 4
+    assert not list(out.rglob("*.tmp")), "a kill left a temporary file visible as a result"
+
+    stderr = io.StringIO()
+    code = subprocess.run(command, capture_output=True, text=True)
+    stderr.write(code.stderr)
+    assert code.returncode == 0, code.stderr
+    assert f"{4 - len(first)} runs to do, {len(first)} already finished" in code.stderr
+    records = _records(out)
+    assert len(records) == 4
+    assert {p.name: p.stat().st_mtime_ns for p in records if p.name in first} == first  # never redone
+
+    for name in ("report.md", "summary.json", "runs.jsonl", "episodes.csv"):
+        assert (out / name).is_file(), name
+    for figure in ("training", "rewards", "actions", "activation"):
+        assert (out / "figures" / f"Pendulum-v1_{figure}.png").stat().st_size > 1000, figure
+
+    # Records: one per run (with settings and versions), one per test episode.
+    runs = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(runs) == 4
+    assert all(run["versions"]["stable-baselines3"] and run["spec"]["settings"]["policy"] for run in runs)
+    assert {run["policy_class"] for run in runs} == {"ParamTanhPolicy", "ClassicTanhPolicy"}
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert len(rows) == 4 * 2
+
+    # The report's numbers agree with the per-episode records.
+    summary = json.loads((out / "summary.json").read_text())["Pendulum-v1"]
+    report = (out / "report.md").read_text()
+    means = {}
+    for variant in ("param", "classic"):
+        rewards = np.array([float(r["reward"]) for r in rows if r["variant"] == variant])
+        steps = np.array([float(r["step_reward"]) for r in rows if r["variant"] == variant])
+        lengths = np.array([int(r["length"]) for r in rows if r["variant"] == variant])
+        np.testing.assert_allclose(steps, rewards / lengths)
+        assert np.all(lengths <= 60)
+        stats = summary["variants"][variant]
+        assert stats["episode_reward"]["mean"] == pytest.approx(rewards.mean())
+        assert stats["episode_reward"]["std"] == pytest.approx(rewards.std())
+        assert stats["step_reward"]["mean"] == pytest.approx(steps.mean())
+        assert f"{rewards.mean():.2f} ± {rewards.std():.2f}" in report
+        seed_scores = [
+            np.mean([float(r["reward"]) for r in rows if r["variant"] == variant and int(r["seed"]) == s])
+            for s in (0, 1)
+        ]
+        assert stats["seed_scores"] == pytest.approx(seed_scores)
+        means[variant] = rewards.mean()
+    improvement = 100 * (means["param"] - means["classic"]) / abs(means["classic"])
+    assert summary["comparison"]["episode_improvement"] == pytest.approx(improvement)
+    assert f"{improvement:.2f} %" in report
+    # Both variants are tested on the same episodes.
+    seeds = {v: sorted(int(r["test_seed"]) for r in rows if r["variant"] == v) for v in ("param", "classic")}
+    assert seeds["param"] == seeds["classic"]
+
+    # TensorBoard logs for every run, with the callback's and the checkpoint evaluation's tags.
+    event_dirs = sorted({p.parent for p in (out / "tb").rglob("events.out.tfevents.*")})
+    assert len(event_dirs) == 4
+    accumulator = EventAccumulator(str(next(d for d in event_dirs if "__param__" in d.name)))
+    accumulator.Reload()
+    assert {"eval/mean_reward", "paramact/smoothness/caps_sm", "paramact/k_mean/torque"} <= set(
+        accumulator.Tags()["scalars"]
+    )
+
+    # A third invocation redoes nothing.
+    again = subprocess.run(command, capture_output=True, text=True)
+    assert again.returncode == 0 and "0 runs to do, 4 already finished" in again.stderr
+
+
+def test_failing_run_does_not_stop_the_others(tmp_path: Path) -> None:
+    args = build_parser().parse_args([*TINY, "--seeds", "1", "--variants", "param"])
+    _, (good,) = grid_from_args(args)
+    bad = RunSpec(**{**good.to_dict(), "settings": {**good.settings, "env_kwargs": {"no_such_option": 1}}})
+    result = run_grid([bad, good], tmp_path, workers=1, stream=io.StringIO())
+    assert result.finished == [good.run_id]
+    assert set(result.failed) == {bad.run_id} and "no_such_option" in result.failed[bad.run_id]
+    assert "no_such_option" in (tmp_path / "errors" / f"{bad.run_id}.txt").read_text()
+    assert RunStore(tmp_path / "records").is_done(good.run_id)
+    assert not RunStore(tmp_path / "records").is_done(bad.run_id)
+
+
+def test_changed_settings_make_new_runs() -> None:
+    base = grid_from_args(build_parser().parse_args(TINY))[1]
+    changed = grid_from_args(build_parser().parse_args([*TINY, "--set", "tau=0.01"]))[1]
+    assert len(base) == len(changed) == 4
+    assert not {s.run_id for s in base} & {s.run_id for s in changed}
+    assert [s.run_id for s in base] == [s.run_id for s in grid_from_args(build_parser().parse_args(TINY))[1]]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--envs", "NoSuchEnv-v0"], "choose from ['Pendulum-v1', 'LunarLanderContinuous-v3', 'BipedalWalker-v3']"),
+        (["--preset", "huge"], "invalid choice: 'huge'"),
+        (["--algo", "sac"], "invalid choice: 'sac'"),
+        (["--seeds", "0"], "--seeds must be a positive integer"),
+        (["--trials", "-3"], "--trials must be a positive integer"),
+        (["--workers", "zero"], "--workers must be a positive integer"),
+        (["--set", "gama=0.9"], "gama"),
+        (["--set", "nonsense"], "KEY=VALUE"),
+    ],
+)
+def test_bad_input_fails_before_training(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--out", str(tmp_path / "never")])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+def test_ray_backend(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    args = build_parser().parse_args([*TINY, "--seeds", "1", "--variants", "param"])
+    _, specs = grid_from_args(args)
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+    result = run_grid(specs, tmp_path, workers=1, backend="ray", stream=io.StringIO())
+    assert result.finished == [specs[0].run_id] and not result.failed
