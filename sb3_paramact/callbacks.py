@@ -84,8 +84,9 @@ class ParamActivationCallback(BaseCallback):
     ``episode_seed``) of the current deterministic policy on a separate environment and records the
     action smoothness of that episode, ``paramact/smoothness/caps_sm`` and
     ``paramact/smoothness/mean_abs_delta`` (of the actions scaled to [-1, 1]), and the image
-    ``paramact/curves``: per actuator, the learned curves ``tanh(k (x - x0))`` at states along the
-    episode, bright at the start and dark at the end, with ``tanh(x)`` and the ``k_range`` bounds.
+    ``paramact/curves``: per actuator, the learned curves ``tanh(k (x - x0))`` (``2 sigmoid(.) - 1`` for
+    ``squash="sigmoid"``) at states along the episode, bright at the start and dark at the end, with
+    ``tanh(x)`` (dashed) and the curves of the ``k_range`` bounds at ``x0 = 0`` (dotted) for reference.
 
     TensorBoard receives every value at the step it was computed (written directly, so SB3's own
     records and dumps are untouched); stdout/csv/json get the scalars with SB3's next dump (the latest
@@ -100,8 +101,9 @@ class ParamActivationCallback(BaseCallback):
     :param figure_freq: Environment steps between two smoothness episodes (and curve figures)
     :param actuator_names: One name per action dimension for the tags; ``a0``, ``a1``, ... by default
     :param batch_size: Number of recent replay-buffer observations to evaluate ``k`` and ``x0`` on
-    :param eval_env: Environment for the smoothness episode (a single env or a one-env ``VecEnv``); by
-        default one is made from the training env's spec
+    :param eval_env: Environment for the smoothness episode (a single env or a one-env ``VecEnv``, giving
+        raw observations: the model's ``VecNormalize`` statistics, if any, are applied); by default one
+        is made from the training env's spec
     :param max_episode_steps: Cap on the length of the smoothness episode
     :param episode_seed: Seed of every smoothness episode's reset (the same start state each time), or None
     :param verbose: Verbosity level: 0 silent, 1 prints the smoothness of each episode
@@ -171,7 +173,7 @@ class ParamActivationCallback(BaseCallback):
             )
 
     def _on_training_start(self) -> None:
-        # Steps are counted from where this learn() call starts, so several calls keep the cadence.
+        # The next record is at the next multiple of each frequency, also after an earlier learn() call.
         self._next_log = (self.num_timesteps // self.log_freq + 1) * self.log_freq
         self._next_figure = (self.num_timesteps // self.figure_freq + 1) * self.figure_freq
 
@@ -262,7 +264,11 @@ class ParamActivationCallback(BaseCallback):
             # Wrappers that gymnasium cannot recreate (SB3's Monitor among them) are left out; the
             # observation-space check below catches one that mattered.
             wrappers = tuple(w for w in spec.additional_wrappers if w.kwargs is not None)
-            env = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
+            try:
+                env = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
+            except Exception as error:  # a diagnostic must not end the training run
+                self._give_up_eval_env(f"gymnasium.make({spec.id!r}) failed ({error!r}); pass eval_env")
+                return None
         vec_env = BaseAlgorithm._wrap_env(env, monitor_wrapper=False)
         if vec_env.num_envs != 1:
             raise ValueError(f"eval_env must hold a single environment, got {vec_env.num_envs}")

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecNormalize
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
@@ -152,6 +153,21 @@ def test_dict_observations_and_several_envs(tmp_path: Path) -> None:
     assert acc.Histograms("paramact/k/a0")[-1].histogram_value.num == 64
     assert steps(acc, SMOOTHNESS_TAGS[1]) == [200]
     assert len(acc.Images(CURVES_TAG)) == 1
+
+
+def test_vec_normalize(tmp_path: Path) -> None:
+    env = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0))
+    callback = ParamActivationCallback(log_freq=100, figure_freq=100, max_episode_steps=50)
+    model, run = train(tmp_path, callback, env=env, total=200)
+    acc = events(run)
+    assert steps(acc, "paramact/k_mean/a0") == steps(acc, SMOOTHNESS_TAGS[0]) == [100, 200]
+    assert len(acc.Images(CURVES_TAG)) == 2
+    # k and x0 are evaluated on observations normalised as for training, not on the raw buffer contents.
+    buffer = model.replay_buffer
+    newest_raw = buffer.observations[buffer.pos - 1]
+    recent = callback._recent_observations().numpy()
+    np.testing.assert_allclose(recent[0], env.normalize_obs(newest_raw)[0], rtol=1e-5)
+    assert not np.allclose(recent[0], newest_raw[0])
 
 
 def test_env_not_recreatable_warns_and_eval_env_fixes_it(tmp_path: Path) -> None:
