@@ -1,16 +1,21 @@
 """Action heads for deterministic actors: the parameterised tanh and the matched classic baseline.
 
 Torch only: nothing here knows about SB3 or gymnasium.
+
+Each head keeps all its weights in one tensor, laid out so that the forward pass needs no transposes or
+copies. The maths is that of the plain layer-by-layer form (``sb3_paramact.reference`` holds it, and the
+tests check the two against each other). The packing exists because in small-network RL each extra
+parameter tensor costs time on every gradient step: Adam and the soft target update loop over tensors
+(measured: about 70 us per tensor and Adam step on CPU), see ``benchmarks/throughput.py``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Literal
 
 import torch as th
 from torch import nn
-from torch.nn.utils import parametrizations, parametrize
 
 Squash = Literal["tanh", "sigmoid"]
 SQUASHES: tuple[str, ...] = ("tanh", "sigmoid")
@@ -55,39 +60,21 @@ def check_k_range(k_range: tuple[float, float], k_init: float) -> tuple[float, f
     return k_min, k_max
 
 
-def _linear(in_features: int, out_features: int, weight_norm: bool) -> nn.Linear:
-    layer = nn.Linear(in_features, out_features)
-    return parametrizations.weight_norm(layer) if weight_norm else layer
+def _weight_normed(direction: th.Tensor, norm: th.Tensor) -> th.Tensor:
+    """Weight normalisation ``w = g * v / ||v||``, one norm per output unit (the last dim holds the units)."""
+    return direction * (norm / th.linalg.vector_norm(direction, dim=-2, keepdim=True))
 
 
-def _is_weight_normed(layer: nn.Module) -> bool:
-    return parametrize.is_parametrized(layer, "weight")
+def _affine(x: th.Tensor, weight_t: th.Tensor, bias: th.Tensor) -> th.Tensor:
+    """``x @ weight_t + bias``, in one ``addmm`` for the usual 2-d batch."""
+    return th.addmm(bias, x, weight_t) if x.dim() == 2 else th.matmul(x, weight_t) + bias
 
 
-def _zero_weight(layer: nn.Linear) -> None:
-    """Make ``layer``'s effective weight zero, also under weight normalisation.
-
-    Under weight normalisation ``w = g * v / ||v||``; zeroing ``v`` would divide by zero, so the norm
-    ``g`` is zeroed and the direction ``v`` keeps its random values.
-    """
-    with th.no_grad():
-        if _is_weight_normed(layer):
-            layer.parametrizations.weight.original0.zero_()  # type: ignore[union-attr,operator]
-        else:
-            layer.weight.zero_()
-
-
-def _reset_linear(layer: nn.Linear) -> None:
-    """Reinitialise ``layer`` as torch initialises ``nn.Linear``, also under weight normalisation."""
-    if not _is_weight_normed(layer):
-        layer.reset_parameters()
-        return
-    weight: Any = layer.parametrizations.weight  # type: ignore[union-attr]
-    with th.no_grad():
-        nn.init.kaiming_uniform_(weight.original1, a=math.sqrt(5))
-        weight.original0.copy_(th.linalg.vector_norm(weight.original1, dim=1, keepdim=True))
-        bound = 1.0 / math.sqrt(layer.in_features)
-        nn.init.uniform_(layer.bias, -bound, bound)
+def _init_linear_(weight_t: th.Tensor, bias: th.Tensor) -> None:
+    """Initialise a transposed weight ``(in, out)`` and its bias in place as torch initialises ``nn.Linear``."""
+    nn.init.kaiming_uniform_(weight_t.t(), a=math.sqrt(5))
+    bound = 1.0 / math.sqrt(weight_t.shape[0])
+    nn.init.uniform_(bias, -bound, bound)
 
 
 class ParamTanh(nn.Module):
@@ -97,13 +84,13 @@ class ParamTanh(nn.Module):
     hidden layer of the actor):
 
     .. math::
-        k = k_{min} + (k_{max} - k_{min})\,\sigma(W_k b + b_k), \qquad x_0 = W_0 b + b_0,
+        k = k_{min} + (k_{max} - k_{min})\,\sigma(W_k b + c_k), \qquad x_0 = W_0 b + c_0,
         \qquad a = \tanh(k x - k x_0)
 
     With ``squash="sigmoid"`` the output is ``2 * sigmoid(k x - k x0) - 1``: the sigmoid's [0, 1] mapped
     to the [-1, 1] that SB3 expects of a squashed actor.
 
-    At initialisation both branch weights are zero, ``b_0 = 0`` and ``b_k`` is set so that ``k = k_init``
+    At initialisation both branch weights are zero, ``c_0 = 0`` and ``c_k`` is set so that ``k = k_init``
     everywhere: the head is then exactly ``tanh(k_init * x)`` (plain ``tanh(x)`` for ``k_init=1``).
 
     Args:
@@ -112,14 +99,17 @@ class ParamTanh(nn.Module):
         k_range: ``(k_min, k_max)``, the bounds of the slope, with ``0 < k_min < k_init < k_max``.
         k_init: the slope everywhere at initialisation.
         squash: ``"tanh"`` or ``"sigmoid"``.
-        weight_norm: weight-normalise both branch layers (the paper's remedy for exploding gradients).
+        weight_norm: weight-normalise both branches, ``W = g * V / ||V||`` per output row (the paper's
+            remedy for exploding gradients); at initialisation ``g = 0``.
 
     Shape:
         - x: ``(*, n)``; branch input: ``(*, branch_features)``; output: ``(*, n)`` in [-1, 1].
 
     Attributes:
-        k_layer: the ``branch_features -> n`` layer feeding the bounded slope.
-        x0_layer: the ``branch_features -> n`` layer giving the shift.
+        packed: ``(branch_features + 1, 2n)``, without weight normalisation: rows ``0..b-1`` hold
+            ``[W_k^T | W_0^T]``, the last row ``[c_k | c_0]`` (so that ``[z_k | x0] = b @ packed[:-1] + packed[-1]``).
+        direction, norm, bias: with weight normalisation, ``V^T`` ``(branch_features, 2n)``, ``g``
+            ``(1, 2n)`` and ``[c_k | c_0]`` ``(2n,)``.
     """
 
     def __init__(
@@ -140,24 +130,50 @@ class ParamTanh(nn.Module):
         self.k_init = float(k_init)
         self.squash = squash
         self.weight_norm = weight_norm
-        self.k_layer = _linear(self.branch_features, num_actuators, weight_norm)
-        self.x0_layer = _linear(self.branch_features, num_actuators, weight_norm)
-        self._squash_fn = param_tanh if squash == "tanh" else param_sigmoid
+        self._squash_fn = param_sigmoid if squash == "sigmoid" else param_tanh
+        inputs, units = self.branch_features, 2 * num_actuators
+        if weight_norm:
+            self.direction = nn.Parameter(th.empty(inputs, units))
+            self.norm = nn.Parameter(th.empty(1, units))
+            self.bias = nn.Parameter(th.empty(units))
+        else:
+            self.packed = nn.Parameter(th.empty(inputs + 1, units))
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
         """Reset both branches so that the head is ``tanh(k_init * x)`` (or its sigmoid form)."""
+        n = self.num_actuators
         fraction = (self.k_init - self.k_min) / (self.k_max - self.k_min)
-        for layer in (self.k_layer, self.x0_layer):
-            _zero_weight(layer)
         with th.no_grad():
-            self.k_layer.bias.fill_(math.log(fraction / (1.0 - fraction)))
-            self.x0_layer.bias.zero_()
+            if self.weight_norm:
+                # w = g * v / ||v||: a zero norm g gives zero weights while v keeps a random direction.
+                _init_linear_(self.direction, self.bias)
+                self.norm.zero_()
+                bias: th.Tensor = self.bias
+            else:
+                self.packed.zero_()
+                bias = self.packed[-1]
+            bias[:n] = math.log(fraction / (1.0 - fraction))
+            bias[n:] = 0.0
+
+    def branch_parameters(self) -> tuple[th.Tensor, th.Tensor]:
+        """The effective ``(W, c)`` of both branches in ``nn.Linear``'s layout: ``W`` ``(2n, b)``, ``c`` ``(2n,)``.
+
+        Rows ``0..n-1`` belong to the ``k`` branch, rows ``n..2n-1`` to the ``x0`` branch.
+        """
+        weight_t, bias = self._weight_t_and_bias()
+        return weight_t.t(), bias
+
+    def _weight_t_and_bias(self) -> tuple[th.Tensor, th.Tensor]:
+        if self.weight_norm:
+            return _weight_normed(self.direction, self.norm), self.bias
+        return self.packed[:-1], self.packed[-1]
 
     def activation_parameters(self, branch_input: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Return ``(k, x0)``, each of shape ``(*, n)``, for the given branch input."""
-        k = self.k_min + (self.k_max - self.k_min) * th.sigmoid(self.k_layer(branch_input))
-        return k, self.x0_layer(branch_input)
+        weight_t, bias = self._weight_t_and_bias()
+        k_logit, x0 = _affine(branch_input, weight_t, bias).chunk(2, dim=-1)
+        return th.sigmoid(k_logit) * (self.k_max - self.k_min) + self.k_min, x0
 
     def forward(self, x: th.Tensor, branch_input: th.Tensor | None = None) -> th.Tensor:
         """Squash the pre-action ``x``; ``branch_input`` defaults to ``x``."""
@@ -173,33 +189,63 @@ class ParamTanh(nn.Module):
 
 
 class ClassicTanh(nn.Module):
-    """The paper's baseline head ``a = tanh(W_2 tanh(W_1 x + b_1) + b_2)``, with ``W_1, W_2`` of shape ``(n, n)``.
+    """The paper's baseline head ``a = tanh(W_2 tanh(W_1 x + c_1) + c_2)``, with ``W_1, W_2`` of shape ``(n, n)``.
 
     It has exactly as many parameters as :class:`ParamTanh` branching from the pre-action, so that a
-    comparison of the two is fair. Both layers keep torch's default initialisation.
+    comparison of the two is fair. Both layers are initialised as torch initialises ``nn.Linear``.
 
     Args:
         num_actuators: ``n``, the size of the pre-action ``x`` and of the output.
-        weight_norm: weight-normalise both layers (to match a :class:`ParamTanh` with ``weight_norm``).
+        weight_norm: weight-normalise both layers per output row (to match a :class:`ParamTanh` with
+            ``weight_norm``).
 
     Shape:
         - x: ``(*, n)``; output: ``(*, n)`` in [-1, 1].
+
+    Attributes:
+        packed: ``(2, n + 1, n)``, without weight normalisation: ``packed[i, :-1] = W_{i+1}^T`` and
+            ``packed[i, -1] = c_{i+1}``.
+        direction, norm, bias: with weight normalisation, ``V^T`` ``(2, n, n)``, ``g`` ``(2, 1, n)``,
+            ``c`` ``(2, n)``.
     """
 
     def __init__(self, num_actuators: int, weight_norm: bool = False) -> None:
         super().__init__()
         self.num_actuators = num_actuators
         self.weight_norm = weight_norm
-        self.fc1 = _linear(num_actuators, num_actuators, weight_norm)
-        self.fc2 = _linear(num_actuators, num_actuators, weight_norm)
+        n = num_actuators
+        if weight_norm:
+            self.direction = nn.Parameter(th.empty(2, n, n))
+            self.norm = nn.Parameter(th.empty(2, 1, n))
+            self.bias = nn.Parameter(th.empty(2, n))
+        else:
+            self.packed = nn.Parameter(th.empty(2, n + 1, n))
+        self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        """Reinitialise both layers as torch initialises ``nn.Linear``."""
-        for layer in (self.fc1, self.fc2):
-            _reset_linear(layer)
+        """Reinitialise both layers as torch initialises ``nn.Linear`` (weight normalised: ``g = ||v||``)."""
+        with th.no_grad():
+            for i in range(2):
+                if self.weight_norm:
+                    _init_linear_(self.direction[i], self.bias[i])
+                    self.norm[i] = th.linalg.vector_norm(self.direction[i], dim=0, keepdim=True)
+                else:
+                    _init_linear_(self.packed[i, :-1], self.packed[i, -1])
+
+    def _weights_t_and_biases(self) -> tuple[th.Tensor, th.Tensor]:
+        if self.weight_norm:
+            return _weight_normed(self.direction, self.norm), self.bias
+        return self.packed[:, :-1], self.packed[:, -1]
+
+    def layer_parameters(self) -> tuple[th.Tensor, th.Tensor]:
+        """The effective ``(W, c)`` of both layers in ``nn.Linear``'s layout: ``W`` ``(2, n, n)``, ``c`` ``(2, n)``."""
+        weights_t, biases = self._weights_t_and_biases()
+        return weights_t.transpose(1, 2), biases
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        return th.tanh(self.fc2(th.tanh(self.fc1(x))))
+        weights_t, biases = self._weights_t_and_biases()
+        hidden = th.tanh(_affine(x, weights_t[0], biases[0]))
+        return th.tanh(_affine(hidden, weights_t[1], biases[1]))
 
     def extra_repr(self) -> str:
         return f"num_actuators={self.num_actuators}, weight_norm={self.weight_norm}"

@@ -6,6 +6,7 @@ import pytest
 import torch as th
 
 from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
+from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
 
 
 def test_param_tanh_hand_values() -> None:
@@ -34,7 +35,7 @@ def test_init_is_plain_tanh(weight_norm: bool, k_init: float) -> None:
 def test_k_stays_in_range_for_extreme_inputs() -> None:
     head = ParamTanh(2, k_range=(0.5, 4.0))
     with th.no_grad():
-        head.k_layer.weight.normal_(0, 10)
+        head.packed[:-1, :2].normal_(0, 10)  # the k branch's weights
     x = th.tensor([[1e6, -1e6], [-1e6, 1e6], [0.0, 0.0]])
     k, _ = head.activation_parameters(x)
     assert th.all(k >= 0.5) and th.all(k <= 4.0)
@@ -42,13 +43,17 @@ def test_k_stays_in_range_for_extreme_inputs() -> None:
     assert th.isfinite(out).all() and th.all(out.abs() <= 1.0)
 
 
+@pytest.mark.parametrize("weight_norm", [False, True])
 @pytest.mark.parametrize("squash", ["tanh", "sigmoid"])
-def test_gradients_reach_both_branches(squash: str) -> None:
-    head = ParamTanh(2, squash=squash)  # type: ignore[arg-type]
+def test_gradients_reach_both_branches(squash: str, weight_norm: bool) -> None:
+    head = ParamTanh(2, squash=squash, weight_norm=weight_norm)  # type: ignore[arg-type]
     x = th.randn(16, 2, requires_grad=True)
     head(x).pow(2).sum().backward()
     for name, param in head.named_parameters():
-        assert param.grad is not None and param.grad.abs().sum() > 0, name
+        assert param.grad is not None, name
+        if name != "direction":  # with g = 0 at initialisation, V gets no gradient yet
+            assert param.grad[..., :2].abs().sum() > 0, f"k branch of {name}"
+            assert param.grad[..., 2:].abs().sum() > 0, f"x0 branch of {name}"
     assert x.grad is not None and x.grad.abs().sum() > 0
 
 
@@ -56,7 +61,8 @@ def test_branch_features_size() -> None:
     head = ParamTanh(2, branch_features=5)
     out = head(th.randn(4, 2), th.randn(4, 5))
     assert out.shape == (4, 2)
-    assert head.k_layer.in_features == 5 and head.x0_layer.in_features == 5
+    weight, bias = head.branch_parameters()
+    assert weight.shape == (4, 5) and bias.shape == (4,)
 
 
 def test_parameter_count_matches_classic() -> None:
@@ -101,3 +107,71 @@ def test_extra_repr_names_options() -> None:
 def test_bad_options(kwargs: dict, error: type[Exception], match: str) -> None:
     with pytest.raises(error, match=match):
         ParamTanh(2, **kwargs)
+
+
+def _perturbed(module: th.nn.Module) -> th.nn.Module:
+    with th.no_grad():
+        for p in module.parameters():
+            p.add_(th.randn_like(p) * 0.5)
+    return module
+
+
+@pytest.mark.parametrize("squash", ["tanh", "sigmoid"])
+@pytest.mark.parametrize("branch_features", [None, 5])
+def test_fused_param_head_matches_plain_reference(squash: str, branch_features: int | None) -> None:
+    head = _perturbed(ParamTanh(3, branch_features=branch_features, k_range=(0.2, 8.0), squash=squash))  # type: ignore[arg-type]
+    plain = PlainParamTanh(head)
+    x = th.randn(32, 3, requires_grad=True)
+    branch = x if branch_features is None else th.randn(32, 5, requires_grad=True)
+    args = (x,) if branch_features is None else (x, branch)
+    out, ref = head(*args), plain(*args)
+    assert th.allclose(out, ref, atol=1e-6)
+    weights = th.randn(32, 3)
+    grads = th.autograd.grad((out * weights).sum(), [x, head.packed] + ([branch] if branch_features else []))
+    ref_grads = th.autograd.grad(
+        (ref * weights).sum(), [x, *plain.parameters()] + ([branch] if branch_features else [])
+    )
+    assert th.allclose(grads[0], ref_grads[0], atol=1e-5)
+    k_w, k_b, x0_w, x0_b = ref_grads[1:5]
+    n = 3
+    expected_packed = th.cat((th.cat((k_w, x0_w)).t(), th.cat((k_b, x0_b))[None]))
+    assert th.allclose(grads[1], expected_packed, atol=1e-5)
+    if branch_features:
+        assert th.allclose(grads[2], ref_grads[5], atol=1e-5)
+    k, x0 = head.activation_parameters(branch)
+    k_ref, x0_ref = plain.activation_parameters(branch)
+    assert th.allclose(k, k_ref, atol=1e-5) and th.allclose(x0, x0_ref, atol=1e-6) and k.shape == (32, n)
+
+
+def test_fused_classic_head_matches_plain_reference() -> None:
+    head = ClassicTanh(4)
+    plain = PlainClassicTanh(head)
+    x = th.randn(16, 4, requires_grad=True)
+    out, ref = head(x), plain(x)
+    assert th.allclose(out, ref, atol=1e-6)
+    weights = th.randn(16, 4)
+    grad_x, grad_packed = th.autograd.grad((out * weights).sum(), [x, head.packed])
+    ref_x, w1, b1, w2, b2 = th.autograd.grad((ref * weights).sum(), [x, *plain.parameters()])
+    assert th.allclose(grad_x, ref_x, atol=1e-6)
+    expected = th.stack((th.cat((w1.t(), b1[None])), th.cat((w2.t(), b2[None]))))
+    assert th.allclose(grad_packed, expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("weight_norm", [False, True])
+def test_gradcheck_float64(weight_norm: bool) -> None:
+    for squash in ("tanh", "sigmoid"):
+        head = _perturbed(ParamTanh(2, branch_features=3, squash=squash, weight_norm=weight_norm).double())  # type: ignore[arg-type]
+        x = th.randn(5, 2, dtype=th.float64, requires_grad=True)
+        b = th.randn(5, 3, dtype=th.float64, requires_grad=True)
+        assert th.autograd.gradcheck(lambda x, b, *_, head=head: head(x, b), (x, b, *head.parameters()))
+    classic = _perturbed(ClassicTanh(3, weight_norm=weight_norm).double())
+    x = th.randn(4, 3, dtype=th.float64, requires_grad=True)
+    assert th.autograd.gradcheck(lambda x, *_: classic(x), (x, *classic.parameters()))
+
+
+def test_any_leading_shape() -> None:
+    head = ParamTanh(2)
+    x = th.randn(3, 4, 2)
+    assert head(x).shape == (3, 4, 2)
+    assert th.allclose(head(x), th.tanh(x), atol=1e-6)
+    assert ClassicTanh(2)(x).shape == (3, 4, 2)

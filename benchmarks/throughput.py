@@ -1,0 +1,169 @@
+"""Gradient steps per second of MlpPolicy, ClassicTanhPolicy and ParamTanhPolicy, side by side.
+
+The "plain" variants are the same policies with the heads of ``sb3_paramact.reference`` (separate
+``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
+
+For each algorithm x environment x network cell, every variant is a model with the same seed whose
+replay buffer is first filled by ``learn(fill)`` (random actions, no training); then each repeat times
+``model.train(gradient_steps)`` for every variant in turn, the order alternating between repeats. The
+figure of a variant is its best (minimum-time) repeat; the ratios divide it by MlpPolicy's. A second,
+identical MlpPolicy ("Mlp A/A") is the noise control: when its ratio is more than 2 % from 1 the cell is
+marked "too noisy". One torch thread throughout.
+
+    python benchmarks/throughput.py                       # the full table (a few minutes)
+    python benchmarks/throughput.py --algos td3 --envs Pendulum-v1 --nets 64,64 --repeats 15
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import statistics
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import torch as th
+from stable_baselines3 import DDPG, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_paramact.policies import ClassicTanhActor, ClassicTanhPolicy, ParamTanhActor, ParamTanhPolicy
+from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
+
+
+class PlainParamTanhActor(ParamTanhActor):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.head = PlainParamTanh(self.head)  # type: ignore[assignment]
+
+
+class PlainClassicTanhActor(ClassicTanhActor):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.head = PlainClassicTanh(self.head)  # type: ignore[assignment]
+
+
+class PlainParamTanhPolicy(ParamTanhPolicy):
+    actor_class = PlainParamTanhActor
+
+
+class PlainClassicTanhPolicy(ClassicTanhPolicy):
+    actor_class = PlainClassicTanhActor
+
+
+ALGOS = {"ddpg": DDPG, "td3": TD3}
+VARIANTS: dict[str, Any] = {
+    "Mlp": "MlpPolicy",
+    "Mlp A/A": "MlpPolicy",
+    "Classic": "ClassicTanhPolicy",
+    "ParamTanh": "ParamTanhPolicy",
+    "Classic plain": PlainClassicTanhPolicy,
+    "ParamTanh plain": PlainParamTanhPolicy,
+}
+NOISE_LIMIT = 0.02
+
+
+@dataclass
+class Cell:
+    """One algorithm x environment x network."""
+
+    algo: str
+    env_id: str
+    net_arch: list[int]
+
+
+def build(cell: Cell, policy: Any, fill: int, seed: int) -> BaseAlgorithm:
+    """A model with a replay buffer holding ``fill`` random transitions and no training done yet."""
+    model = ALGOS[cell.algo](
+        policy, cell.env_id, policy_kwargs=dict(net_arch=cell.net_arch), learning_starts=fill, seed=seed, device="cpu"
+    )
+    model.learn(fill)
+    return model
+
+
+def time_train(model: BaseAlgorithm, gradient_steps: int) -> float:
+    """Seconds taken by ``gradient_steps`` gradient steps (batch 256) on the filled buffer."""
+    start = time.perf_counter()
+    model.train(gradient_steps=gradient_steps, batch_size=256)  # type: ignore[attr-defined]
+    return time.perf_counter() - start
+
+
+def state_bytes(model: BaseAlgorithm) -> int:
+    """Bytes of the policy's parameters and its optimizers' state (the memory a variant adds)."""
+    total = sum(t.numel() * t.element_size() for t in model.policy.state_dict().values())
+    for optimizer in (model.actor.optimizer, model.critic.optimizer):  # type: ignore[attr-defined]
+        for state in optimizer.state.values():
+            total += sum(v.numel() * v.element_size() for v in state.values() if isinstance(v, th.Tensor))
+    return total
+
+
+def measure(cell: Cell, repeats: int, gradient_steps: int, fill: int, seed: int) -> dict[str, dict[str, float]]:
+    models = {name: build(cell, policy, fill, seed) for name, policy in VARIANTS.items()}
+    names = list(models)
+    for model in models.values():  # warm-up: first calls allocate and fill caches
+        time_train(model, 10)
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for repeat in range(repeats):
+        order = names if repeat % 2 == 0 else names[::-1]
+        for name in order:
+            times[name].append(time_train(models[name], gradient_steps))
+    return {
+        name: {
+            "best_steps_per_s": gradient_steps / min(times[name]),
+            "median_steps_per_s": gradient_steps / statistics.median(times[name]),
+            "state_mib": state_bytes(models[name]) / 2**20,
+        }
+        for name in names
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="+", default=["ddpg", "td3"], choices=sorted(ALGOS))
+    parser.add_argument("--envs", nargs="+", default=["Pendulum-v1", "LunarLanderContinuous-v3"])
+    parser.add_argument("--nets", nargs="+", default=["64,64", "400,300"], help="comma-separated hidden sizes")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--gradient-steps", type=int, default=200)
+    parser.add_argument("--fill", type=int, default=1000, help="random transitions in the buffer")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {th.__version__}, "
+          f"1 torch thread; load average before: {os.getloadavg()}")  # fmt: skip
+    print(f"{args.repeats} repeats x {args.gradient_steps} gradient steps per variant, order alternating; "
+          "steps/s of the best repeat (median in brackets); ratio = best / best of Mlp")  # fmt: skip
+    ratio_names = [n for n in VARIANTS if n != "Mlp"]
+    print(f"{'algo':5} {'env':26} {'net':8} " + " ".join(f"{n:>17}" for n in VARIANTS) + " | ratios to Mlp: "
+          + ", ".join(ratio_names))  # fmt: skip
+    worst = {name: 1.0 for name in ratio_names}
+    for algo in args.algos:
+        for env_id in args.envs:
+            for net in args.nets:
+                cell = Cell(algo, env_id, [int(x) for x in net.split(",")])
+                result = measure(cell, args.repeats, args.gradient_steps, args.fill, args.seed)
+                base = result["Mlp"]["best_steps_per_s"]
+                ratios = {name: result[name]["best_steps_per_s"] / base for name in VARIANTS}
+                noisy = abs(ratios["Mlp A/A"] - 1) > NOISE_LIMIT
+                cells = " ".join(
+                    f"{result[n]['best_steps_per_s']:7.1f} ({result[n]['median_steps_per_s']:6.1f})" for n in VARIANTS
+                )
+                flag = "  too noisy" if noisy else ""
+                shown = " ".join(f"{ratios[n]:.3f}" for n in ratio_names)
+                print(f"{algo:5} {env_id:26} {net:8} {cells} | {shown}{flag}", flush=True)
+                if not noisy:
+                    worst = {k: min(worst[k], ratios[k]) for k in worst}
+    print(
+        "state (params + Adam) MiB of the last cell: "
+        + ", ".join(f"{n} {result[n]['state_mib']:.2f}" for n in VARIANTS)
+    )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory of this process: {peak:.0f} MiB; load average after: {os.getloadavg()}")
+    print("worst ratio to Mlp over the cells that were not too noisy (target >= 0.97 for Classic and ParamTanh): "
+          + ", ".join(f"{n} {worst[n]:.3f}" for n in ratio_names))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
