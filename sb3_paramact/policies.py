@@ -219,6 +219,8 @@ class _HeadPolicy(TD3Policy):
     """``TD3Policy`` whose actor (and target) is ``actor_class``; also keeps actions inside the bounds."""
 
     actor_class: ClassVar[type[_HeadActor]]
+    #: The features extractor used when ``features_extractor_class`` is not given.
+    default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
     actor: _HeadActor
     actor_target: _HeadActor
 
@@ -252,7 +254,7 @@ class ParamTanhPolicy(_HeadPolicy):
     :param lr_schedule: Learning rate schedule (could be constant)
     :param net_arch: The specification of the policy and value networks
     :param activation_fn: Activation function of the hidden layers
-    :param features_extractor_class: Features extractor to use
+    :param features_extractor_class: Features extractor to use (default: ``default_features_extractor_class``)
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param normalize_images: Whether to divide images by 255
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
@@ -277,7 +279,7 @@ class ParamTanhPolicy(_HeadPolicy):
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -304,7 +306,7 @@ class ParamTanhPolicy(_HeadPolicy):
             lr_schedule,
             net_arch,
             activation_fn,
-            features_extractor_class,
+            features_extractor_class or self.default_features_extractor_class,
             features_extractor_kwargs,
             normalize_images,
             optimizer_class,
@@ -333,7 +335,7 @@ class ClassicTanhPolicy(_HeadPolicy):
     :param lr_schedule: Learning rate schedule (could be constant)
     :param net_arch: The specification of the policy and value networks
     :param activation_fn: Activation function of the hidden layers
-    :param features_extractor_class: Features extractor to use
+    :param features_extractor_class: Features extractor to use (default: ``default_features_extractor_class``)
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param normalize_images: Whether to divide images by 255
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
@@ -354,7 +356,7 @@ class ClassicTanhPolicy(_HeadPolicy):
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -372,7 +374,7 @@ class ClassicTanhPolicy(_HeadPolicy):
             lr_schedule,
             net_arch,
             activation_fn,
-            features_extractor_class,
+            features_extractor_class or self.default_features_extractor_class,
             features_extractor_kwargs,
             normalize_images,
             optimizer_class,
@@ -388,69 +390,25 @@ class ClassicTanhPolicy(_HeadPolicy):
 class CnnParamTanhPolicy(ParamTanhPolicy):
     """:class:`ParamTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        *,
-        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
-        )
+    default_features_extractor_class = NatureCNN
 
 
 class MultiInputParamTanhPolicy(ParamTanhPolicy):
     """:class:`ParamTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        *,
-        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
-        )
+    default_features_extractor_class = CombinedExtractor
 
 
 class CnnClassicTanhPolicy(ClassicTanhPolicy):
     """:class:`ClassicTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        *,
-        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
-        )
+    default_features_extractor_class = NatureCNN
 
 
 class MultiInputClassicTanhPolicy(ClassicTanhPolicy):
     """:class:`ClassicTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        *,
-        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            observation_space, action_space, lr_schedule, features_extractor_class=features_extractor_class, **kwargs
-        )
+    default_features_extractor_class = CombinedExtractor
 
 
 POLICY_ALIASES: dict[str, type[TD3Policy]] = {
