@@ -12,9 +12,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure as MplFigure
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import BaseBuffer
@@ -24,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_paramact.layers import param_sigmoid, param_tanh
 from sb3_paramact.metrics import caps_smoothness, mean_abs_delta
+from sb3_paramact.plotting import draw_activation_curves
 
 PREFIX = "paramact"
 SMOOTHNESS_TAGS: tuple[str, ...] = (f"{PREFIX}/smoothness/caps_sm", f"{PREFIX}/smoothness/mean_abs_delta")
@@ -31,7 +30,6 @@ CURVES_TAG = f"{PREFIX}/curves"
 # States drawn per panel of the curves figure (evenly spaced along the episode): enough to show the
 # drift from start to end, few enough to keep the figure cheap to draw.
 N_CURVE_STATES = 24
-N_CURVE_POINTS = 101
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -353,32 +351,12 @@ def _draw_curves(
     squash: Any,
     k_range: tuple[float, float],
 ) -> np.ndarray:
-    """One panel per actuator: the curves ``squash(x, k_j, x0_j)`` coloured by ``progress`` (0 start, 1 end)."""
-    n_panels = len(names)
-    n_cols = min(n_panels, 4)
-    n_rows = -(-n_panels // n_cols)
-    # A fixed layout: matplotlib's automatic layouts cost more than drawing the curves.
-    width, height = max(3.2, 2.6 * n_cols), 0.5 + 2.2 * n_rows
-    fig = MplFigure(figsize=(width, height), dpi=72)
-    fig.subplots_adjust(
-        left=0.45 / width, right=0.97, bottom=0.3 / height, top=1 - 0.6 / height, wspace=0.3, hspace=0.45
-    )
+    """The curves figure of :func:`~sb3_paramact.plotting.draw_activation_curves` as an RGB array."""
+    n_cols = min(len(names), 4)
+    n_rows = -(-len(names) // n_cols)
+    fig = MplFigure(figsize=(max(3.2, 2.6 * n_cols), 0.3 + 2.2 * n_rows), dpi=72, layout="constrained")
     canvas = FigureCanvasAgg(fig)
-    colours = colormaps["viridis_r"](progress)
-    for i, name in enumerate(names):
-        ax = fig.add_subplot(n_rows, n_cols, i + 1)
-        limit = max(3.0, float(x0[:, i].abs().max()) + 1.0)
-        x = th.linspace(-limit, limit, N_CURVE_POINTS)
-        curves = squash(x[None, :], k[:, i : i + 1], x0[:, i : i + 1]).numpy()
-        segments = np.stack([np.broadcast_to(x.numpy(), curves.shape), curves], axis=-1)
-        ax.add_collection(LineCollection(list(segments), colors=colours, linewidths=1.0))
-        for slope, style in ((k_range[0], ":"), (k_range[1], ":")):
-            ax.plot(x.numpy(), squash(x, th.tensor(slope), th.tensor(0.0)).numpy(), style, color="grey", lw=0.8)
-        ax.plot(x.numpy(), th.tanh(x).numpy(), "--", color="black", lw=0.8)
-        ax.set_xlim(-limit, limit)
-        ax.set_ylim(-1.05, 1.05)
-        ax.set_title(name, fontsize=9)
-        ax.tick_params(labelsize=7)
+    draw_activation_curves(fig, names, k, x0, progress, squash, k_range)
     fig.suptitle("learned activation: bright = episode start, dark = end", fontsize=8)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()

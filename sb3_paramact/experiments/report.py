@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 
 from sb3_paramact.experiments.spec import RunSpec
 from sb3_paramact.layers import param_sigmoid, param_tanh
+from sb3_paramact.plotting import draw_activation_curves
 from sb3_paramact.runstore import RunStore, atomic_write_bytes, atomic_write_text
 from sb3_paramact.stats import MeanStd, compare_variants, t_interval
 
@@ -253,29 +254,22 @@ def _actions_figure(env: str, traces: dict[str, tuple[dict[str, Any], dict[str, 
     return fig
 
 
-def _activation_figure(env: str, run: dict[str, Any], trace: dict[str, np.ndarray]) -> Figure:
+def _activation_figure(env: str, run: dict[str, Any], trace: dict[str, np.ndarray], n_states: int = 40) -> Figure:
     k, x0 = trace["k"], trace["x0"]
     names = actuator_names(run["spec"]["settings"], k.shape[1])
     squash_name = run["spec"]["settings"].get("policy_kwargs", {}).get("squash", "tanh")
-    squash = param_sigmoid if squash_name == "sigmoid" else param_tanh
-    k_min, k_max = (float(v) for v in trace["k_range"])
-    import torch as th
-    from matplotlib import colormaps
-
-    colours = colormaps["viridis_r"](np.linspace(0, 1, len(k)))
-    fig = Figure(figsize=(max(5.0, 2.8 * len(names) + 0.5), 3.2), layout="constrained")
-    for i, name in enumerate(names):
-        ax = fig.add_subplot(1, len(names), i + 1)
-        limit = max(3.0, float(np.abs(x0[:, i]).max()) + 1.0)
-        x = th.linspace(-limit, limit, 101)
-        step = max(1, len(k) // 40)
-        for t in range(0, len(k), step):
-            y = squash(x, th.tensor(float(k[t, i])), th.tensor(float(x0[t, i]))).numpy()
-            ax.plot(x.numpy(), y, color=colours[t], lw=0.8)
-        for slope in (k_min, k_max):
-            ax.plot(x.numpy(), squash(x, th.tensor(slope), th.tensor(0.0)).numpy(), ":", color="grey", lw=0.8)
-        ax.plot(x.numpy(), np.tanh(x.numpy()), "--", color="black", lw=0.8)
-        ax.set(title=name, xlabel="pre-action x", ylim=(-1.05, 1.05))
+    picks = np.unique(np.linspace(0, len(k) - 1, n_states).round().astype(int))
+    n_cols = min(len(names), 4)
+    fig = Figure(figsize=(max(5.0, 2.8 * n_cols + 0.5), 0.4 + 2.8 * -(-len(names) // n_cols)), layout="constrained")
+    draw_activation_curves(
+        fig,
+        names,
+        k[picks],
+        x0[picks],
+        picks / max(len(k) - 1, 1),
+        param_sigmoid if squash_name == "sigmoid" else param_tanh,
+        (float(trace["k_range"][0]), float(trace["k_range"][1])),
+    )
     fig.suptitle(
         f"{env}: learned activation along test episode 0, seed {run['spec']['seed']}\n"
         "bright = start, dark = end; dashed: tanh(x); dotted: k_min and k_max",
