@@ -143,9 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = args.out or Path("results") / f"compare-{args.preset}"
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.time()
-    result = run_grid(specs, out_dir, workers=args.workers, backend=args.backend, ray_address=args.ray_address)
+    command = "sb3-paramact compare " + " ".join(sys.argv[1:] if argv is None else argv)
+    result = run_grid(
+        specs, out_dir, workers=args.workers, backend=args.backend, ray_address=args.ray_address, command=command
+    )
     header = {
-        "command": "sb3-paramact compare " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": command,
         "preset": args.preset,
         "algo": preset.algo,
         "envs": ", ".join(preset.envs),

@@ -73,6 +73,7 @@ def test_tiny_grid_end_to_end_with_interruption(tmp_path: Path) -> None:
     runs = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
     assert len(runs) == 4
     assert all(run["versions"]["stable-baselines3"] and run["spec"]["settings"]["policy"] for run in runs)
+    assert all(run["command"].startswith("sb3-paramact compare --seeds 2") for run in runs)
     assert {run["policy_class"] for run in runs} == {"ParamTanhPolicy", "ClassicTanhPolicy"}
     rows = list(csv.DictReader((out / "episodes.csv").open()))
     assert len(rows) == 4 * 2

@@ -137,6 +137,7 @@ def run_grid(
     backend: str = "local",
     ray_address: str | None = None,
     stream: TextIO = sys.stderr,
+    command: str | None = None,
     on_finished: Callable[[RunOutput], None] | None = None,
 ) -> GridResult:
     """Execute every spec that has no finished record in ``out_dir``; the others are skipped.
@@ -147,6 +148,7 @@ def run_grid(
     :param backend: ``"local"`` or ``"ray"``
     :param ray_address: Address of a Ray cluster; None starts a local Ray instance
     :param stream: Where progress lines go
+    :param command: The command line that started the grid, stored in each run's record
     :param on_finished: Called with each run's output after it is stored
     """
     if backend not in BACKENDS:
@@ -159,6 +161,8 @@ def run_grid(
     progress.report(f"{len(todo)} runs to do, {len(result.skipped)} already finished in {out_dir}")
     outputs = _run_local(todo, workers) if backend == "local" else _run_ray(todo, ray_address)
     for output in outputs:
+        if output.record is not None:
+            output.record["command"] = command
         store_output(out_dir, store, output)
         if output.record is None:
             progress.failed += 1

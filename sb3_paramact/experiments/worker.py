@@ -9,7 +9,6 @@ from __future__ import annotations
 import io
 import os
 import platform
-import sys
 import tempfile
 import time
 import traceback
@@ -200,7 +199,6 @@ def _execute(spec: RunSpec, work: Path) -> RunOutput:
         "spec": spec.to_dict(),
         "policy_class": type(best.policy).__name__,
         "versions": library_versions(),
-        "command": " ".join(sys.argv),
         "train_seconds": train_seconds,
         "total_seconds": time.time() - start,
         "curve": checkpoint.curve,
