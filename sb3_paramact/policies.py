@@ -97,11 +97,11 @@ class ParamTanhActor(_HeadActor):
         squash: Squash = "tanh",
         weight_norm: bool = False,
     ) -> None:
-        check_head_options(k_range, k_init, branch_from, squash, weight_norm)
+        k_range = check_head_options(k_range, k_init, branch_from, squash, weight_norm)
         super().__init__(
             observation_space, action_space, net_arch, features_extractor, features_dim, activation_fn, normalize_images
         )
-        self.k_range = check_k_range(k_range, k_init)
+        self.k_range = k_range
         self.k_init = float(k_init)
         self.branch_from = branch_from
         self.squash = squash
@@ -205,14 +205,15 @@ def check_weight_norm(weight_norm: bool) -> None:
 
 def check_head_options(
     k_range: tuple[float, float], k_init: float, branch_from: str, squash: str, weight_norm: bool
-) -> None:
-    """Validate the options of the parameterised head; raise a clear error naming the bad one."""
-    check_k_range(k_range, k_init)
+) -> tuple[float, float]:
+    """Validate the options of the parameterised head (a clear error naming the bad one); return ``k_range``."""
+    k_range = check_k_range(k_range, k_init)
     if branch_from not in BRANCH_FROM:
         raise ValueError(f"branch_from must be one of {BRANCH_FROM}, got {branch_from!r}")
     if squash not in SQUASHES:
         raise ValueError(f"squash must be one of {SQUASHES}, got {squash!r}")
     check_weight_norm(weight_norm)
+    return k_range
 
 
 class _HeadPolicy(TD3Policy):
@@ -293,9 +294,8 @@ class ParamTanhPolicy(_HeadPolicy):
         weight_norm: bool = False,
     ) -> None:
         check_action_space(action_space)
-        check_head_options(k_range, k_init, branch_from, squash, weight_norm)
         # SB3 builds the actor inside TD3Policy.__init__, so the head options must exist before it.
-        self.k_range = check_k_range(k_range, k_init)
+        self.k_range = check_head_options(k_range, k_init, branch_from, squash, weight_norm)
         self.k_init = float(k_init)
         self.branch_from = branch_from
         self.squash = squash
