@@ -15,6 +15,7 @@ import math
 from typing import Literal
 
 import torch as th
+import torch.nn.functional as F
 from torch import nn
 
 Squash = Literal["tanh", "sigmoid"]
@@ -70,6 +71,16 @@ def _affine(x: th.Tensor, weight_t: th.Tensor, bias: th.Tensor) -> th.Tensor:
     return th.addmm(bias, x, weight_t) if x.dim() == 2 else th.matmul(x, weight_t) + bias
 
 
+def _affine_packed(x: th.Tensor, packed: th.Tensor) -> th.Tensor:
+    """``x @ packed[:-1] + packed[-1]``, computed as ``[x, 1] @ packed``.
+
+    Padding ``x`` with a column of ones and one matrix product take fewer autograd nodes than slicing the
+    packed tensor into weight and bias and adding them (measured in ``benchmarks/throughput.py``).
+    """
+    padded = F.pad(x, (0, 1), value=1.0)
+    return th.mm(padded, packed) if padded.dim() == 2 else th.matmul(padded, packed)
+
+
 def _init_linear_(weight_t: th.Tensor, bias: th.Tensor) -> None:
     """Initialise a transposed weight ``(in, out)`` and its bias in place as torch initialises ``nn.Linear``."""
     nn.init.kaiming_uniform_(weight_t.t(), a=math.sqrt(5))
@@ -112,6 +123,9 @@ class ParamTanh(nn.Module):
             ``(1, 2n)`` and ``[c_k | c_0]`` ``(2n,)``.
     """
 
+    _k_min: th.Tensor
+    _k_span: th.Tensor
+
     def __init__(
         self,
         num_actuators: int,
@@ -131,6 +145,9 @@ class ParamTanh(nn.Module):
         self.squash = squash
         self.weight_norm = weight_norm
         self._squash_fn = param_sigmoid if squash == "sigmoid" else param_tanh
+        # 0-d tensors: an op with a tensor operand is cheaper than one with a Python number (measured).
+        self.register_buffer("_k_min", th.tensor(self.k_min), persistent=False)
+        self.register_buffer("_k_span", th.tensor(self.k_max - self.k_min), persistent=False)
         inputs, units = self.branch_features, 2 * num_actuators
         if weight_norm:
             self.direction = nn.Parameter(th.empty(inputs, units))
@@ -171,9 +188,12 @@ class ParamTanh(nn.Module):
 
     def activation_parameters(self, branch_input: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Return ``(k, x0)``, each of shape ``(*, n)``, for the given branch input."""
-        weight_t, bias = self._weight_t_and_bias()
-        k_logit, x0 = _affine(branch_input, weight_t, bias).chunk(2, dim=-1)
-        return th.sigmoid(k_logit) * (self.k_max - self.k_min) + self.k_min, x0
+        if self.weight_norm:
+            branches = _affine(branch_input, _weight_normed(self.direction, self.norm), self.bias)
+        else:
+            branches = _affine_packed(branch_input, self.packed)
+        k_logit, x0 = branches.chunk(2, dim=-1)
+        return th.addcmul(self._k_min, th.sigmoid(k_logit), self._k_span), x0
 
     def forward(self, x: th.Tensor, branch_input: th.Tensor | None = None) -> th.Tensor:
         """Squash the pre-action ``x``; ``branch_input`` defaults to ``x``."""
@@ -243,9 +263,12 @@ class ClassicTanh(nn.Module):
         return weights_t.transpose(1, 2), biases
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        weights_t, biases = self._weights_t_and_biases()
-        hidden = th.tanh(_affine(x, weights_t[0], biases[0]))
-        return th.tanh(_affine(hidden, weights_t[1], biases[1]))
+        if self.weight_norm:
+            weights_t, biases = self._weights_t_and_biases()
+            hidden = th.tanh(_affine(x, weights_t[0], biases[0]))
+            return th.tanh(_affine(hidden, weights_t[1], biases[1]))
+        first, second = self.packed.unbind(0)
+        return th.tanh(_affine_packed(th.tanh(_affine_packed(x, first)), second))
 
     def extra_repr(self) -> str:
         return f"num_actuators={self.num_actuators}, weight_norm={self.weight_norm}"

@@ -175,3 +175,25 @@ def test_any_leading_shape() -> None:
     assert head(x).shape == (3, 4, 2)
     assert th.allclose(head(x), th.tanh(x), atol=1e-6)
     assert ClassicTanh(2)(x).shape == (3, 4, 2)
+
+
+@pytest.mark.parametrize("shape", [(2,), (3, 4, 2)])
+def test_fused_heads_match_reference_for_unbatched_and_stacked_inputs(shape: tuple[int, ...]) -> None:
+    head = _perturbed(ParamTanh(2, k_range=(0.2, 8.0)))
+    classic = _perturbed(ClassicTanh(2))
+    x = th.randn(*shape)
+    assert head(x).shape == shape and classic(x).shape == shape
+    assert th.allclose(head(x), PlainParamTanh(head)(x), atol=1e-6)
+    assert th.allclose(classic(x), PlainClassicTanh(classic)(x), atol=1e-6)
+
+
+def test_k_bounds_follow_the_dtype_and_stay_out_of_the_state_dict() -> None:
+    head = _perturbed(ParamTanh(2, k_range=(0.5, 3.0)))
+    assert set(head.state_dict()) == {"packed"}
+    double = _perturbed(ParamTanh(2, k_range=(0.5, 3.0))).double()
+    double.load_state_dict(head.state_dict())
+    x = th.randn(8, 2, dtype=th.float64) * 50
+    assert double._k_min.dtype == double._k_span.dtype == th.float64
+    k, _ = double.activation_parameters(x)
+    assert k.dtype == th.float64 and bool(((k >= 0.5) & (k <= 3.0)).all())
+    assert th.allclose(double(x), head(x.float()).double(), atol=1e-5)
