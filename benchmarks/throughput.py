@@ -2,6 +2,12 @@
 
 The "plain" variants are the same policies with the heads of ``sb3_paramact.reference`` (separate
 ``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
+"Floor" is the least any learned head can cost: a ``ParamTanhPolicy`` whose head is ``tanh(scale * x)``,
+one parameter tensor of ``n`` numbers and one extra op (Adam and the soft update still loop over the
+tensor). ``--baseline-layers FILE`` adds the heads of another version of ``sb3_paramact/layers.py`` (for
+example ``git show REV:sb3_paramact/layers.py > old.py``) as "ParamTanh base" and "Classic base", to show
+a change before and after in one run. ``--foreach`` gives every variant, MlpPolicy included, the
+multi-tensor Adam (``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU is the per-tensor loop).
 
 For each algorithm x environment x network cell, every variant is a model with the same seed whose
 replay buffer is first filled by ``learn(fill)`` (random actions, no training); then each repeat times
@@ -12,11 +18,14 @@ marked "too noisy". One torch thread throughout.
 
     python benchmarks/throughput.py                       # the full table (a few minutes)
     python benchmarks/throughput.py --algos td3 --envs Pendulum-v1 --nets 64,64 --repeats 15
+    git show 5da66e1:sb3_paramact/layers.py > /tmp/old_layers.py
+    python benchmarks/throughput.py --nets 64,64 --baseline-layers /tmp/old_layers.py
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import platform
 import resource
@@ -53,6 +62,58 @@ class PlainClassicTanhPolicy(ClassicTanhPolicy):
     actor_class = PlainClassicTanhActor
 
 
+class FloorHead(th.nn.Module):
+    """``tanh(scale * x)``: one parameter tensor and one op more than MlpPolicy's ``tanh(x)``."""
+
+    def __init__(self, num_actuators: int) -> None:
+        super().__init__()
+        self.scale = th.nn.Parameter(th.ones(num_actuators))
+
+    def forward(self, x: th.Tensor, branch_input: th.Tensor | None = None) -> th.Tensor:
+        return th.tanh(x * self.scale)
+
+
+class FloorActor(ParamTanhActor):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.head = FloorHead(self.num_actuators)  # type: ignore[assignment]
+
+
+class FloorPolicy(ParamTanhPolicy):
+    actor_class = FloorActor
+
+
+def baseline_policies(path: str) -> dict[str, type]:
+    """Policies whose heads come from the ``ParamTanh`` and ``ClassicTanh`` of another ``layers.py``."""
+    spec = importlib.util.spec_from_file_location("baseline_layers", path)
+    if spec is None or spec.loader is None:
+        raise ValueError(f"--baseline-layers must be a Python file, got {path!r}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    class BaseParamTanhActor(ParamTanhActor):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            head = module.ParamTanh(self.num_actuators, k_range=self.k_range, k_init=self.k_init)
+            head.load_state_dict(self.head.state_dict())
+            self.head = head
+
+    class BaseClassicTanhActor(ClassicTanhActor):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            head = module.ClassicTanh(self.num_actuators)
+            head.load_state_dict(self.head.state_dict())
+            self.head = head
+
+    class BaseParamTanhPolicy(ParamTanhPolicy):
+        actor_class = BaseParamTanhActor
+
+    class BaseClassicTanhPolicy(ClassicTanhPolicy):
+        actor_class = BaseClassicTanhActor
+
+    return {"Classic base": BaseClassicTanhPolicy, "ParamTanh base": BaseParamTanhPolicy}
+
+
 ALGOS = {"ddpg": DDPG, "td3": TD3}
 VARIANTS: dict[str, Any] = {
     "Mlp": "MlpPolicy",
@@ -61,6 +122,7 @@ VARIANTS: dict[str, Any] = {
     "ParamTanh": "ParamTanhPolicy",
     "Classic plain": PlainClassicTanhPolicy,
     "ParamTanh plain": PlainParamTanhPolicy,
+    "Floor": FloorPolicy,
 }
 NOISE_LIMIT = 0.02
 
@@ -74,10 +136,13 @@ class Cell:
     net_arch: list[int]
 
 
-def build(cell: Cell, policy: Any, fill: int, seed: int) -> BaseAlgorithm:
+def build(cell: Cell, policy: Any, fill: int, seed: int, foreach: bool = False) -> BaseAlgorithm:
     """A model with a replay buffer holding ``fill`` random transitions and no training done yet."""
+    policy_kwargs: dict[str, Any] = dict(net_arch=cell.net_arch)
+    if foreach:
+        policy_kwargs["optimizer_kwargs"] = dict(foreach=True)
     model = ALGOS[cell.algo](
-        policy, cell.env_id, policy_kwargs=dict(net_arch=cell.net_arch), learning_starts=fill, seed=seed, device="cpu"
+        policy, cell.env_id, policy_kwargs=policy_kwargs, learning_starts=fill, seed=seed, device="cpu"
     )
     model.learn(fill)
     return model
@@ -99,8 +164,10 @@ def state_bytes(model: BaseAlgorithm) -> int:
     return total
 
 
-def measure(cell: Cell, repeats: int, gradient_steps: int, fill: int, seed: int) -> dict[str, dict[str, float]]:
-    models = {name: build(cell, policy, fill, seed) for name, policy in VARIANTS.items()}
+def measure(
+    cell: Cell, variants: dict[str, Any], repeats: int, gradient_steps: int, fill: int, seed: int, foreach: bool
+) -> dict[str, dict[str, float]]:
+    models = {name: build(cell, policy, fill, seed, foreach) for name, policy in variants.items()}
     names = list(models)
     for model in models.values():  # warm-up: first calls allocate and fill caches
         time_train(model, 10)
@@ -128,27 +195,33 @@ def main() -> None:
     parser.add_argument("--gradient-steps", type=int, default=200)
     parser.add_argument("--fill", type=int, default=1000, help="random transitions in the buffer")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--baseline-layers", metavar="FILE", help="another layers.py whose heads to add")
+    parser.add_argument("--foreach", action="store_true", help="multi-tensor Adam for every variant")
     args = parser.parse_args()
     th.set_num_threads(1)
+    variants = dict(VARIANTS)
+    if args.baseline_layers:
+        variants.update(baseline_policies(args.baseline_layers))
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {th.__version__}, "
           f"1 torch thread; load average before: {os.getloadavg()}")  # fmt: skip
     print(f"{args.repeats} repeats x {args.gradient_steps} gradient steps per variant, order alternating; "
-          "steps/s of the best repeat (median in brackets); ratio = best / best of Mlp")  # fmt: skip
-    ratio_names = [n for n in VARIANTS if n != "Mlp"]
-    print(f"{'algo':5} {'env':26} {'net':8} " + " ".join(f"{n:>17}" for n in VARIANTS) + " | ratios to Mlp: "
+          "steps/s of the best repeat (median in brackets); ratio = best / best of Mlp; "
+          f"Adam: {'foreach' if args.foreach else 'SB3 default (per-tensor loop on CPU)'}")  # fmt: skip
+    ratio_names = [n for n in variants if n != "Mlp"]
+    print(f"{'algo':5} {'env':26} {'net':8} " + " ".join(f"{n:>17}" for n in variants) + " | ratios to Mlp: "
           + ", ".join(ratio_names))  # fmt: skip
     worst = {name: 1.0 for name in ratio_names}
     for algo in args.algos:
         for env_id in args.envs:
             for net in args.nets:
                 cell = Cell(algo, env_id, [int(x) for x in net.split(",")])
-                result = measure(cell, args.repeats, args.gradient_steps, args.fill, args.seed)
+                result = measure(cell, variants, args.repeats, args.gradient_steps, args.fill, args.seed, args.foreach)
                 base = result["Mlp"]["best_steps_per_s"]
-                ratios = {name: result[name]["best_steps_per_s"] / base for name in VARIANTS}
+                ratios = {name: result[name]["best_steps_per_s"] / base for name in variants}
                 noisy = abs(ratios["Mlp A/A"] - 1) > NOISE_LIMIT
                 cells = " ".join(
-                    f"{result[n]['best_steps_per_s']:7.1f} ({result[n]['median_steps_per_s']:6.1f})" for n in VARIANTS
+                    f"{result[n]['best_steps_per_s']:7.1f} ({result[n]['median_steps_per_s']:6.1f})" for n in variants
                 )
                 flag = "  too noisy" if noisy else ""
                 shown = " ".join(f"{ratios[n]:.3f}" for n in ratio_names)
@@ -157,7 +230,7 @@ def main() -> None:
                     worst = {k: min(worst[k], ratios[k]) for k in worst}
     print(
         "state (params + Adam) MiB of the last cell: "
-        + ", ".join(f"{n} {result[n]['state_mib']:.2f}" for n in VARIANTS)
+        + ", ".join(f"{n} {result[n]['state_mib']:.2f}" for n in variants)
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MiB; load average after: {os.getloadavg()}")
