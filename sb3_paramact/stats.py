@@ -60,8 +60,33 @@ def t_interval(values: Sequence[float] | np.ndarray, confidence: float = 0.95) -
 
 
 def iqm(values: Sequence[float] | np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50 % (rliable's trimmed-mean definition)."""
-    return float(scipy_stats.trim_mean(np.asarray(values, np.float64), proportiontocut=0.25))
+    """Interquartile mean of all the values: the mean of the middle 50 %.
+
+    The definition of rliable's ``aggregate_iqm`` (scipy's 25 % ``trim_mean``: ``int(n / 4)`` values cut
+    from each end), in plain numpy: the bootstrap calls it thousands of times and scipy's per-call
+    overhead made the report's statistics take seconds.
+    """
+    ordered = np.sort(np.asarray(values, np.float64), axis=None)
+    cut = int(0.25 * ordered.size)
+    return float(ordered[cut : ordered.size - cut].mean())
+
+
+def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
+    """``P(X > Y)`` averaged over tasks (columns), ties counting one half: rliable's definition, in numpy.
+
+    Per task this is the Mann-Whitney U statistic of ``x`` divided by ``len(x) * len(y)``, and 0.5 when
+    the two columns are equal, as in ``rliable.metrics.probability_of_improvement``.
+    """
+    per_task = []
+    for task in range(x.shape[1]):
+        a, b = x[:, task], y[:, task]
+        if np.array_equal(a, b):
+            per_task.append(0.5)
+            continue
+        greater = np.count_nonzero(a[:, None] > b[None, :])
+        ties = np.count_nonzero(a[:, None] == b[None, :])
+        per_task.append((greater + 0.5 * ties) / (a.size * b.size))
+    return float(np.mean(per_task))
 
 
 @contextmanager
@@ -83,13 +108,13 @@ def iqm_interval(
     scores: Sequence[float] | np.ndarray, reps: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
     """``(iqm, low, high)`` with rliable's stratified percentile bootstrap over runs (one task)."""
-    from rliable import library, metrics
+    from rliable import library
 
     matrix = np.asarray(scores, np.float64).reshape(-1, 1)
     with _seeded_global_numpy(seed):
         point, interval = library.get_interval_estimates(
             {"x": matrix},
-            lambda s: np.array([metrics.aggregate_iqm(s)]),
+            lambda s: np.array([iqm(s)]),
             reps=reps,
             confidence_interval_size=confidence,
         )
@@ -104,11 +129,11 @@ def probability_of_improvement(
 
     Ties count one half (the Mann-Whitney U statistic divided by ``len(x) * len(y)``).
     """
-    from rliable import library, metrics
+    from rliable import library
 
     pair = [np.asarray(x, np.float64).reshape(-1, 1), np.asarray(y, np.float64).reshape(-1, 1)]
     with _seeded_global_numpy(seed):
-        point, interval = library.get_interval_estimates({"p": pair}, metrics.probability_of_improvement, reps=reps)
+        point, interval = library.get_interval_estimates({"p": pair}, improvement_probability, reps=reps)
     low, high = np.ravel(interval["p"])
     return float(point["p"]), float(low), float(high)
 

@@ -9,6 +9,7 @@ from sb3_paramact.stats import (
     MeanStd,
     compare_variants,
     improvement_percent,
+    improvement_probability,
     iqm,
     iqm_interval,
     probability_of_improvement,
@@ -82,3 +83,32 @@ def test_compare_variants() -> None:
     assert result.probability_of_improvement[0] == 1.0
     assert result.seed_scores["classic"] == [-145.0, -155.0]
     assert set(result.to_dict()) >= {"episode_reward", "iqm", "welch_p"}
+
+
+@pytest.mark.parametrize("runs", [1, 3, 5, 8, 10])
+def test_numpy_statistics_equal_rliables_metrics(runs: int) -> None:
+    from rliable import metrics
+
+    rng = np.random.default_rng(runs)
+    for tasks in (1, 3):
+        x = rng.integers(0, 4, size=(runs, tasks)).astype(np.float64)  # small integers: many ties
+        y = rng.integers(0, 4, size=(runs + 1, tasks)).astype(np.float64)
+        assert iqm(x) == pytest.approx(metrics.aggregate_iqm(x), rel=1e-12)
+        assert improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), rel=1e-12)
+        assert improvement_probability(x, x) == 0.5
+
+
+def test_intervals_equal_those_of_rliables_own_metrics() -> None:
+    from rliable import library, metrics
+
+    x, y = np.array([3.0, -1.0, 4.5, 2.0, 2.0]), np.array([1.0, 2.0, 0.5, 2.0, -3.0])
+    expected = []
+    for func, data in (
+        (lambda s: np.array([metrics.aggregate_iqm(s)]), {"x": x.reshape(-1, 1)}),
+        (metrics.probability_of_improvement, {"x": [x.reshape(-1, 1), y.reshape(-1, 1)]}),
+    ):
+        np.random.seed(0)
+        point, interval = library.get_interval_estimates(data, func, reps=300)
+        expected.append((float(np.ravel(point["x"])[0]), *map(float, np.ravel(interval["x"]))))
+    assert iqm_interval(x, reps=300) == pytest.approx(expected[0], rel=1e-12)
+    assert probability_of_improvement(x, y, reps=300) == pytest.approx(expected[1], rel=1e-12)
