@@ -12,7 +12,9 @@ multi-tensor Adam (``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU
 For each algorithm x environment x network cell, every variant is a model with the same seed whose
 replay buffer is first filled by ``learn(fill)`` (random actions, no training); then each repeat times
 ``model.train(gradient_steps)`` for every variant in turn, the order alternating between repeats. The
-figure of a variant is its best (minimum-time) repeat; the ratios divide it by MlpPolicy's. A second,
+figure of a variant is its best (minimum-time) repeat; the ratios divide it by MlpPolicy's. The paired
+ratios in brackets are the median over repeats of the ratio within each repeat (where the variants ran
+back to back, so slow drifts of the machine cancel). A second,
 identical MlpPolicy ("Mlp A/A") is the noise control: when its ratio is more than 2 % from 1 the cell is
 marked "too noisy". One torch thread throughout.
 
@@ -180,6 +182,7 @@ def measure(
         name: {
             "best_steps_per_s": gradient_steps / min(times[name]),
             "median_steps_per_s": gradient_steps / statistics.median(times[name]),
+            "paired_ratio": statistics.median(mlp / own for mlp, own in zip(times["Mlp"], times[name], strict=True)),
             "state_mib": state_bytes(models[name]) / 2**20,
         }
         for name in names
@@ -209,9 +212,11 @@ def main() -> None:
           "steps/s of the best repeat (median in brackets); ratio = best / best of Mlp; "
           f"Adam: {'foreach' if args.foreach else 'SB3 default (per-tensor loop on CPU)'}")  # fmt: skip
     ratio_names = [n for n in variants if n != "Mlp"]
-    print(f"{'algo':5} {'env':26} {'net':8} " + " ".join(f"{n:>17}" for n in variants) + " | ratios to Mlp: "
-          + ", ".join(ratio_names))  # fmt: skip
+    print(f"{'algo':5} {'env':26} {'net':8} " + " ".join(f"{n:>17}" for n in variants)
+          + " | ratios to Mlp, best (paired): " + ", ".join(ratio_names))  # fmt: skip
     worst = {name: 1.0 for name in ratio_names}
+    worst_paired = dict(worst)
+    quiet_cells = 0
     for algo in args.algos:
         for env_id in args.envs:
             for net in args.nets:
@@ -219,23 +224,30 @@ def main() -> None:
                 result = measure(cell, variants, args.repeats, args.gradient_steps, args.fill, args.seed, args.foreach)
                 base = result["Mlp"]["best_steps_per_s"]
                 ratios = {name: result[name]["best_steps_per_s"] / base for name in variants}
-                noisy = abs(ratios["Mlp A/A"] - 1) > NOISE_LIMIT
+                paired = {name: result[name]["paired_ratio"] for name in variants}
+                noisy = max(abs(ratios["Mlp A/A"] - 1), abs(paired["Mlp A/A"] - 1)) > NOISE_LIMIT
                 cells = " ".join(
                     f"{result[n]['best_steps_per_s']:7.1f} ({result[n]['median_steps_per_s']:6.1f})" for n in variants
                 )
                 flag = "  too noisy" if noisy else ""
-                shown = " ".join(f"{ratios[n]:.3f}" for n in ratio_names)
+                shown = " ".join(f"{ratios[n]:.3f} ({paired[n]:.3f})" for n in ratio_names)
                 print(f"{algo:5} {env_id:26} {net:8} {cells} | {shown}{flag}", flush=True)
                 if not noisy:
+                    quiet_cells += 1
                     worst = {k: min(worst[k], ratios[k]) for k in worst}
+                    worst_paired = {k: min(worst_paired[k], paired[k]) for k in worst}
     print(
         "state (params + Adam) MiB of the last cell: "
         + ", ".join(f"{n} {result[n]['state_mib']:.2f}" for n in variants)
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MiB; load average after: {os.getloadavg()}")
-    print("worst ratio to Mlp over the cells that were not too noisy (target >= 0.97 for Classic and ParamTanh): "
-          + ", ".join(f"{n} {worst[n]:.3f}" for n in ratio_names))  # fmt: skip
+    if quiet_cells == 0:
+        print("every cell was too noisy: no worst ratio; rerun on a quieter machine or with more --repeats")
+        return
+    shown = ", ".join(f"{n} {worst[n]:.3f} ({worst_paired[n]:.3f})" for n in ratio_names)
+    print(f"worst ratio to Mlp, best (paired), over the {quiet_cells} cells that were not too noisy "
+          f"(target >= 0.97 for Classic and ParamTanh): {shown}")  # fmt: skip
 
 
 if __name__ == "__main__":
