@@ -33,6 +33,7 @@ import platform
 import resource
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,28 +41,20 @@ import torch as th
 from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_paramact.policies import ClassicTanhActor, ClassicTanhPolicy, ParamTanhActor, ParamTanhPolicy
+from sb3_paramact.policies import ClassicTanhPolicy, ParamTanhPolicy, _HeadPolicy
 from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
 
 
-class PlainParamTanhActor(ParamTanhActor):
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.head = PlainParamTanh(self.head)  # type: ignore[assignment]
+def with_head(policy_class: type[_HeadPolicy], make_head: Callable[[Any], th.nn.Module], name: str) -> type:
+    """``policy_class`` whose actor (and target) swaps its head for ``make_head(actor)`` once built."""
+    base_actor = policy_class.actor_class
 
+    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+        base_actor.__init__(self, *args, **kwargs)
+        self.head = make_head(self)
 
-class PlainClassicTanhActor(ClassicTanhActor):
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.head = PlainClassicTanh(self.head)  # type: ignore[assignment]
-
-
-class PlainParamTanhPolicy(ParamTanhPolicy):
-    actor_class = PlainParamTanhActor
-
-
-class PlainClassicTanhPolicy(ClassicTanhPolicy):
-    actor_class = PlainClassicTanhActor
+    actor_class = type(f"{name}Actor", (base_actor,), {"__init__": __init__})
+    return type(f"{name}Policy", (policy_class,), {"actor_class": actor_class})
 
 
 class FloorHead(th.nn.Module):
@@ -75,14 +68,9 @@ class FloorHead(th.nn.Module):
         return th.tanh(x * self.scale)
 
 
-class FloorActor(ParamTanhActor):
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.head = FloorHead(self.num_actuators)  # type: ignore[assignment]
-
-
-class FloorPolicy(ParamTanhPolicy):
-    actor_class = FloorActor
+PlainParamTanhPolicy = with_head(ParamTanhPolicy, lambda actor: PlainParamTanh(actor.head), "PlainParamTanh")
+PlainClassicTanhPolicy = with_head(ClassicTanhPolicy, lambda actor: PlainClassicTanh(actor.head), "PlainClassicTanh")
+FloorPolicy = with_head(ParamTanhPolicy, lambda actor: FloorHead(actor.num_actuators), "Floor")
 
 
 def baseline_policies(path: str) -> dict[str, type]:
@@ -93,27 +81,22 @@ def baseline_policies(path: str) -> dict[str, type]:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
 
-    class BaseParamTanhActor(ParamTanhActor):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            head = module.ParamTanh(self.num_actuators, k_range=self.k_range, k_init=self.k_init)
-            head.load_state_dict(self.head.state_dict())
-            self.head = head
+    def copied(head: th.nn.Module, current: th.nn.Module) -> th.nn.Module:
+        head.load_state_dict(current.state_dict())
+        return head
 
-    class BaseClassicTanhActor(ClassicTanhActor):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            head = module.ClassicTanh(self.num_actuators)
-            head.load_state_dict(self.head.state_dict())
-            self.head = head
-
-    class BaseParamTanhPolicy(ParamTanhPolicy):
-        actor_class = BaseParamTanhActor
-
-    class BaseClassicTanhPolicy(ClassicTanhPolicy):
-        actor_class = BaseClassicTanhActor
-
-    return {"Classic base": BaseClassicTanhPolicy, "ParamTanh base": BaseParamTanhPolicy}
+    return {
+        "Classic base": with_head(
+            ClassicTanhPolicy, lambda actor: copied(module.ClassicTanh(actor.num_actuators), actor.head), "BaseClassic"
+        ),
+        "ParamTanh base": with_head(
+            ParamTanhPolicy,
+            lambda actor: copied(
+                module.ParamTanh(actor.num_actuators, k_range=actor.k_range, k_init=actor.k_init), actor.head
+            ),
+            "BaseParamTanh",
+        ),
+    }
 
 
 ALGOS = {"ddpg": DDPG, "td3": TD3}
