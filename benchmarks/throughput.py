@@ -5,14 +5,13 @@ Rows for DDPG, TD3, SAC and TQC (TQC with sb3-contrib installed). SAC and TQC ha
 and baseline variants are deterministic heads; their cells read n/a).
 
 The "plain" variants are the same policies with the heads of ``sb3_paramact.reference`` (separate
-``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves;
-"ParamTanh Linear(b, 2n)" keeps the packed head's arithmetic but both branches in one standard
-``nn.Linear(b, 2n)``, the layout candidate to the packed tensor.
+``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
 "Floor" is the least any learned head can cost: a ``ParamTanhPolicy`` whose head is ``tanh(scale * x)``,
 one parameter tensor of ``n`` numbers and one extra op (Adam and the soft update still loop over the
 tensor). ``--baseline-layers FILE`` adds the heads of another version of ``sb3_paramact/layers.py`` (for
 example ``git show REV:sb3_paramact/layers.py > old.py``) as "ParamTanh base" and "Classic base", to show
-a change before and after in one run. ``--foreach`` gives every variant, MlpPolicy included, the
+a change before and after in one run: ``git show 633e957:sb3_paramact/layers.py`` is the packed layout 1
+that the ``nn.Linear`` layout 2 replaced. ``--foreach`` gives every variant, MlpPolicy included, the
 multi-tensor Adam (``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU is the per-tensor loop).
 
 For each algorithm x environment x network cell, every variant is a model with the same seed whose
@@ -26,13 +25,14 @@ marked "too noisy". One torch thread throughout.
 
     python benchmarks/throughput.py                       # the full table (a few minutes)
     python benchmarks/throughput.py --algos td3 --envs Pendulum-v1 --nets 64,64 --repeats 15
-    git show 5da66e1:sb3_paramact/layers.py > /tmp/old_layers.py
+    git show 633e957:sb3_paramact/layers.py > /tmp/old_layers.py
     python benchmarks/throughput.py --nets 64,64 --baseline-layers /tmp/old_layers.py
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import os
 import platform
@@ -47,7 +47,6 @@ import torch as th
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_paramact.layers import SQUASH_FUNCTIONS
 from sb3_paramact.policies import ClassicTanhPolicy, ParamTanhPolicy, _HeadPolicy
 from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
 
@@ -75,33 +74,8 @@ class FloorHead(th.nn.Module):
         return th.tanh(x * self.scale)
 
 
-class LinearParamTanh(th.nn.Module):
-    """The ``ParamTanh`` head in the standard layout: both branches as one ``nn.Linear(b, 2n)``.
-
-    Everything else as in the packed head (0-d slope bounds, ``addcmul``), so that only the parameter
-    layout differs: the candidate the packed layout is measured against.
-    """
-
-    def __init__(self, head: Any) -> None:
-        super().__init__()
-        n, b = head.num_actuators, head.branch_features
-        self.squash_fn = SQUASH_FUNCTIONS[head.squash]
-        self.branches = th.nn.Linear(b, 2 * n)
-        self.register_buffer("k_min", th.tensor(head.k_min), persistent=False)
-        self.register_buffer("k_span", th.tensor(head.k_max - head.k_min), persistent=False)
-        weight, bias = head.branch_parameters()
-        with th.no_grad():
-            self.branches.weight.copy_(weight)
-            self.branches.bias.copy_(bias)
-
-    def forward(self, x: th.Tensor, branch_input: th.Tensor | None = None) -> th.Tensor:
-        k_logit, x0 = self.branches(x if branch_input is None else branch_input).chunk(2, dim=-1)
-        return self.squash_fn(x, th.addcmul(self.k_min, th.sigmoid(k_logit), self.k_span), x0)
-
-
 PlainParamTanhPolicy = with_head(ParamTanhPolicy, lambda actor: PlainParamTanh(actor.head), "PlainParamTanh")
 PlainClassicTanhPolicy = with_head(ClassicTanhPolicy, lambda actor: PlainClassicTanh(actor.head), "PlainClassicTanh")
-LinearParamTanhPolicy = with_head(ParamTanhPolicy, lambda actor: LinearParamTanh(actor.head), "LinearParamTanh")
 FloorPolicy = with_head(ParamTanhPolicy, lambda actor: FloorHead(actor.num_actuators), "Floor")
 
 
@@ -114,7 +88,9 @@ def baseline_policies(path: str) -> dict[str, type]:
     spec.loader.exec_module(module)
 
     def copied(head: th.nn.Module, current: th.nn.Module) -> th.nn.Module:
-        head.load_state_dict(current.state_dict())
+        # another layout that cannot read this one keeps its own values: a step's cost does not depend on them
+        with contextlib.suppress(RuntimeError):
+            head.load_state_dict(current.state_dict())
         return head
 
     return {
@@ -145,7 +121,6 @@ VARIANTS: dict[str, Any] = {
     "ParamTanh": "ParamTanhPolicy",
     "Classic plain": PlainClassicTanhPolicy,
     "ParamTanh plain": PlainParamTanhPolicy,
-    "ParamTanh Linear(b, 2n)": LinearParamTanhPolicy,
     "Floor": FloorPolicy,
 }
 NOISE_LIMIT = 0.02

@@ -28,7 +28,7 @@ from sb3_paramact.sac_policies import (
 )
 from sb3_paramact.schedule import LockUnlockSchedule
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 register_policies()
 

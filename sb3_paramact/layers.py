@@ -2,11 +2,11 @@
 
 Torch only: nothing here knows about SB3 or gymnasium.
 
-Each head keeps all its weights in one tensor, laid out so that the forward pass needs no transposes or
-copies. The maths is that of the plain layer-by-layer form (``sb3_paramact.reference`` holds it, and the
-tests check the two against each other). The packing exists because in small-network RL each extra
-parameter tensor costs time on every gradient step: Adam and the soft target update loop over tensors
-(measured: about 70 us per tensor and Adam step on CPU), see ``benchmarks/throughput.py``.
+The heads are built from standard ``nn.Linear`` layers (layout 2): the k and x0 branches of
+:class:`ParamTanh` are one ``nn.Linear(b, 2n)`` (one weight and one bias tensor, since in small-network RL
+each extra parameter tensor costs time on every gradient step), the classic head two ``nn.Linear(n, n)``.
+Layout 1, one packed tensor per head, is converted on load (``sb3_paramact.layout``); the measurement
+that chose the layout is in ``docs/performance.md``.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from collections.abc import Callable, Mapping, Set
 from typing import Any, Literal
 
 import torch as th
-import torch.nn.functional as F
 from torch import nn
 
 Squash = Literal["tanh", "sigmoid"]
@@ -108,28 +107,13 @@ def _affine(x: th.Tensor, weight_t: th.Tensor, bias: th.Tensor) -> th.Tensor:
     return th.addmm(bias, x, weight_t) if x.dim() == 2 else th.matmul(x, weight_t) + bias
 
 
-def _affine_packed(x: th.Tensor, packed: th.Tensor) -> th.Tensor:
-    """``x @ packed[:-1] + packed[-1]``, computed as ``[x, 1] @ packed``.
-
-    Padding ``x`` with a column of ones and one matrix product take fewer autograd nodes than slicing the
-    packed tensor into weight and bias and adding them (measured in ``benchmarks/throughput.py``).
-    """
-    padded = F.pad(x, (0, 1), value=1.0)
-    return th.mm(padded, packed) if padded.dim() == 2 else th.matmul(padded, packed)
-
-
-def _pack_linear_branches(state_dict: dict[str, Any], prefix: str, weight_norm: bool) -> None:
-    """Rewrite ``nn.Linear``-layout branch weights under ``prefix`` into the packed ``(b + 1, 2n)`` tensor."""
-    if weight_norm or f"{prefix}packed" in state_dict:
-        return
-    if f"{prefix}branches.weight" in state_dict:
-        weight, bias = state_dict.pop(f"{prefix}branches.weight"), state_dict.pop(f"{prefix}branches.bias")
-    elif f"{prefix}k_layer.weight" in state_dict:
-        weight = th.cat([state_dict.pop(f"{prefix}k_layer.weight"), state_dict.pop(f"{prefix}x0_layer.weight")])
-        bias = th.cat([state_dict.pop(f"{prefix}k_layer.bias"), state_dict.pop(f"{prefix}x0_layer.bias")])
-    else:
-        return
-    state_dict[f"{prefix}packed"] = th.cat([weight.t(), bias[None, :]])
+def _upgrade_layout_1(
+    state_dict: dict[str, Any], prefix: str, split: Callable[[th.Tensor], dict[str, th.Tensor]]
+) -> None:
+    """Replace a layout-1 ``packed`` tensor under ``prefix`` by the tensors ``split`` makes of it (in place)."""
+    if f"{prefix}packed" in state_dict:
+        for name, tensor in split(state_dict.pop(f"{prefix}packed")).items():
+            state_dict[f"{prefix}{name}"] = tensor
 
 
 def _init_linear_(weight_t: th.Tensor, bias: th.Tensor) -> None:
@@ -168,8 +152,8 @@ class ParamTanh(nn.Module):
         - x: ``(*, n)``; branch input: ``(*, branch_features)``; output: ``(*, n)`` in [-1, 1].
 
     Attributes:
-        packed: ``(branch_features + 1, 2n)``, without weight normalisation: rows ``0..b-1`` hold
-            ``[W_k^T | W_0^T]``, the last row ``[c_k | c_0]`` (so that ``[z_k | x0] = b @ packed[:-1] + packed[-1]``).
+        branches: without weight normalisation, one ``nn.Linear(branch_features, 2n)``: output rows
+            ``0..n-1`` are the ``k`` branch (before the bounding sigmoid), rows ``n..2n-1`` the ``x0`` branch.
         direction, norm, bias: with weight normalisation, ``V^T`` ``(branch_features, 2n)``, ``g``
             ``(1, 2n)`` and ``[c_k | c_0]`` ``(2n,)``.
     """
@@ -177,8 +161,8 @@ class ParamTanh(nn.Module):
     _k_min: th.Tensor
     _k_span: th.Tensor
     #: Version of the parameter layout, saved in every state dict's metadata (``torch.nn.Module._version``):
-    #: 1 is the packed layout above. A later layout converts older versions in ``_load_from_state_dict``.
-    _version = 1
+    #: 1 was one packed ``(b + 1, 2n)`` tensor, 2 is ``branches = nn.Linear(b, 2n)``. Older ones load too.
+    _version = 2
 
     def __init__(
         self,
@@ -208,7 +192,8 @@ class ParamTanh(nn.Module):
             self.norm = nn.Parameter(th.empty(1, units))
             self.bias = nn.Parameter(th.empty(units))
         else:
-            self.packed = nn.Parameter(th.empty(inputs + 1, units))
+            # skip_init: reset_parameters sets every value, so torch's random init would only use up RNG draws.
+            self.branches = nn.utils.skip_init(nn.Linear, inputs, units)
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -222,8 +207,8 @@ class ParamTanh(nn.Module):
                 self.norm.zero_()
                 bias: th.Tensor = self.bias
             else:
-                self.packed.zero_()
-                bias = self.packed[-1]
+                self.branches.weight.zero_()
+                bias = self.branches.bias
             bias[:n] = math.log(fraction / (1.0 - fraction))
             bias[n:] = 0.0
 
@@ -232,20 +217,16 @@ class ParamTanh(nn.Module):
 
         Rows ``0..n-1`` belong to the ``k`` branch, rows ``n..2n-1`` to the ``x0`` branch.
         """
-        weight_t, bias = self._weight_t_and_bias()
-        return weight_t.t(), bias
-
-    def _weight_t_and_bias(self) -> tuple[th.Tensor, th.Tensor]:
         if self.weight_norm:
-            return _weight_normed(self.direction, self.norm), self.bias
-        return self.packed[:-1], self.packed[-1]
+            return _weight_normed(self.direction, self.norm).t(), self.bias
+        return self.branches.weight, self.branches.bias
 
     def activation_parameters(self, branch_input: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Return ``(k, x0)``, each of shape ``(*, n)``, for the given branch input."""
         if self.weight_norm:
             branches = _affine(branch_input, _weight_normed(self.direction, self.norm), self.bias)
         else:
-            branches = _affine_packed(branch_input, self.packed)
+            branches = self.branches(branch_input)
         k_logit, x0 = branches.chunk(2, dim=-1)
         return th.addcmul(self._k_min, th.sigmoid(k_logit), self._k_span), x0
 
@@ -254,9 +235,18 @@ class ParamTanh(nn.Module):
         k, x0 = self.activation_parameters(x if branch_input is None else branch_input)
         return self._squash_fn(x, k, x0)
 
+    @staticmethod
+    def split_layout_1(packed: th.Tensor) -> dict[str, th.Tensor]:
+        """Layout 1's ``packed`` ``(b + 1, 2n)`` tensor (or its optimizer state) as layout 2's tensors."""
+        return {"branches.weight": packed[:-1].t().contiguous(), "branches.bias": packed[-1].clone()}
+
     def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
-        # The standard layout (one nn.Linear(b, 2n) named ``branches``, or ``k_layer``/``x0_layer``) loads too.
-        _pack_linear_branches(state_dict, prefix, self.weight_norm)
+        if not self.weight_norm:
+            _upgrade_layout_1(state_dict, prefix, self.split_layout_1)
+            if f"{prefix}k_layer.weight" in state_dict:  # two nn.Linear branches, as in sb3_paramact.reference
+                for name in ("weight", "bias"):
+                    parts = [state_dict.pop(f"{prefix}{branch}.{name}") for branch in ("k_layer", "x0_layer")]
+                    state_dict[f"{prefix}branches.{name}"] = th.cat(parts)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def extra_repr(self) -> str:
@@ -282,14 +272,14 @@ class ClassicTanh(nn.Module):
         - x: ``(*, n)``; output: ``(*, n)`` in [-1, 1].
 
     Attributes:
-        packed: ``(2, n + 1, n)``, without weight normalisation: ``packed[i, :-1] = W_{i+1}^T`` and
-            ``packed[i, -1] = c_{i+1}``.
+        hidden, output: without weight normalisation, the two ``nn.Linear(n, n)`` layers ``W_1`` and ``W_2``.
         direction, norm, bias: with weight normalisation, ``V^T`` ``(2, n, n)``, ``g`` ``(2, 1, n)``,
             ``c`` ``(2, n)``.
     """
 
-    #: Version of the parameter layout (see :attr:`ParamTanh._version`); 1 is the packed layout above.
-    _version = 1
+    #: Version of the parameter layout (see :attr:`ParamTanh._version`): 1 was one packed ``(2, n + 1, n)``
+    #: tensor, 2 is ``hidden`` and ``output``, two ``nn.Linear(n, n)``.
+    _version = 2
 
     def __init__(self, num_actuators: int, weight_norm: bool = False) -> None:
         super().__init__()
@@ -300,40 +290,50 @@ class ClassicTanh(nn.Module):
             self.direction = nn.Parameter(th.empty(2, n, n))
             self.norm = nn.Parameter(th.empty(2, 1, n))
             self.bias = nn.Parameter(th.empty(2, n))
+            self.reset_parameters()
         else:
-            self.packed = nn.Parameter(th.empty(2, n + 1, n))
-        self.reset_parameters()
+            self.hidden, self.output = nn.Linear(n, n), nn.Linear(n, n)  # torch's own init
 
     def reset_parameters(self) -> None:
         """Reinitialise both layers as torch initialises ``nn.Linear`` (weight normalised: ``g = ||v||``)."""
+        if not self.weight_norm:
+            self.hidden.reset_parameters()
+            self.output.reset_parameters()
+            return
         with th.no_grad():
             for i in range(2):
-                if self.weight_norm:
-                    _init_linear_(self.direction[i], self.bias[i])
-                    self.norm[i] = th.linalg.vector_norm(self.direction[i], dim=0, keepdim=True)
-                else:
-                    _init_linear_(self.packed[i, :-1], self.packed[i, -1])
-
-    def _weights_t_and_biases(self) -> tuple[th.Tensor, th.Tensor]:
-        if self.weight_norm:
-            return _weight_normed(self.direction, self.norm), self.bias
-        return self.packed[:, :-1], self.packed[:, -1]
+                _init_linear_(self.direction[i], self.bias[i])
+                self.norm[i] = th.linalg.vector_norm(self.direction[i], dim=0, keepdim=True)
 
     def layer_parameters(self) -> tuple[th.Tensor, th.Tensor]:
         """The effective ``(W, c)`` of both layers in ``nn.Linear``'s layout: ``W`` ``(2, n, n)``, ``c`` ``(2, n)``."""
-        weights_t, biases = self._weights_t_and_biases()
-        return weights_t.transpose(1, 2), biases
+        if self.weight_norm:
+            return _weight_normed(self.direction, self.norm).transpose(1, 2), self.bias
+        return th.stack([self.hidden.weight, self.output.weight]), th.stack([self.hidden.bias, self.output.bias])
 
     def logits(self, x: th.Tensor) -> th.Tensor:
         """The head before its final tanh, ``W_2 tanh(W_1 x + c_1) + c_2`` (the stochastic actors' Gaussian mean)."""
         if self.weight_norm:
-            weights_t, biases = self._weights_t_and_biases()
-            return _affine(th.tanh(_affine(x, weights_t[0], biases[0])), weights_t[1], biases[1])
-        first, second = self.packed.unbind(0)
-        return _affine_packed(th.tanh(_affine_packed(x, first)), second)
+            weights_t = _weight_normed(self.direction, self.norm)
+            return _affine(th.tanh(_affine(x, weights_t[0], self.bias[0])), weights_t[1], self.bias[1])
+        return self.output(th.tanh(self.hidden(x)))
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         return th.tanh(self.logits(x))
+
+    @staticmethod
+    def split_layout_1(packed: th.Tensor) -> dict[str, th.Tensor]:
+        """Layout 1's ``packed`` ``(2, n + 1, n)`` tensor (or its optimizer state) as layout 2's tensors."""
+        split = {}
+        for i, layer in enumerate(("hidden", "output")):
+            split[f"{layer}.weight"] = packed[i, :-1].t().contiguous()
+            split[f"{layer}.bias"] = packed[i, -1].clone()
+        return split
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        if not self.weight_norm:
+            _upgrade_layout_1(state_dict, prefix, self.split_layout_1)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def extra_repr(self) -> str:
         return f"num_actuators={self.num_actuators}, weight_norm={self.weight_norm}"

@@ -14,6 +14,7 @@ from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
 from sb3_paramact.layers import SQUASHES, ClassicTanh, ParamTanh, Squash, check_k_range
+from sb3_paramact.layout import upgrade_optimizer_on_load
 
 BRANCH_FROM: tuple[str, ...] = ("pre_action", "features")
 #: Variant name (``compare``, ``adapt``, the registry) -> the policy name registered by ``import sb3_paramact``.
@@ -252,6 +253,10 @@ class _HeadPolicy(TD3Policy):
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _HeadActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return self.actor_class(**actor_kwargs, **self._head_kwargs()).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)
+        upgrade_optimizer_on_load(self.actor.optimizer, self.actor)  # files saved with the layout-1 heads
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -34,6 +34,7 @@ from torch import nn
 
 from sb3_paramact.distributions import ParamSquashedGaussianDistribution
 from sb3_paramact.layers import ClassicTanh, ParamTanh, Squash
+from sb3_paramact.layout import upgrade_optimizer_on_load
 from sb3_paramact.policies import check_action_space, check_head_options, check_weight_norm
 
 if TYPE_CHECKING:
@@ -303,6 +304,7 @@ class StochasticHeadPolicy(_PolicyBase):
     #: The head's options, passed to the actor and saved with the policy.
     head_options: dict[str, Any]
     actor_kwargs: dict[str, Any]
+    actor: _StochasticHeadActor
 
     def _policy_kwargs(self, kwargs: dict[str, Any]) -> dict[str, Any]:
         """``kwargs`` with this class's default features extractor where none is given."""
@@ -314,6 +316,10 @@ class StochasticHeadPolicy(_PolicyBase):
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _StochasticHeadActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return self.actor_class(**actor_kwargs, **self.head_options).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]
+        upgrade_optimizer_on_load(self.actor.optimizer, self.actor)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

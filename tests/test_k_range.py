@@ -42,7 +42,8 @@ def test_pairs_of_numbers_are_accepted(k_range: Any) -> None:
 def test_the_largest_allowed_slope_gives_finite_actions_and_gradients_for_extreme_inputs() -> None:
     head = ParamTanh(2, k_range=(1e-30, K_MAX_LIMIT), k_init=5e3)
     with th.no_grad():
-        head.packed.normal_(0.0, 10.0)
+        for param in head.branches.parameters():
+            param.normal_(0.0, 10.0)
     # k * (x - x0) reaches 1e4 * 1e31 here: far past tanh's saturation, still finite in float32
     x = th.tensor([[1e30, -1e30], [1e-3, 0.0], [0.0, 0.0], [-1e-30, 1e-30]], requires_grad=True)
     out = head(x)

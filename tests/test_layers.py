@@ -36,7 +36,7 @@ def test_init_is_plain_tanh(weight_norm: bool, k_init: float) -> None:
 def test_k_stays_in_range_for_extreme_inputs() -> None:
     head = ParamTanh(2, k_range=(0.5, 4.0))
     with th.no_grad():
-        head.packed[:-1, :2].normal_(0, 10)  # the k branch's weights
+        head.branches.weight[:2].normal_(0, 10)  # the k branch's weights
     x = th.tensor([[1e6, -1e6], [-1e6, 1e6], [0.0, 0.0]])
     k, _ = head.activation_parameters(x)
     assert th.all(k >= 0.5) and th.all(k <= 4.0)
@@ -53,8 +53,10 @@ def test_gradients_reach_both_branches(squash: str, weight_norm: bool) -> None:
     for name, param in head.named_parameters():
         assert param.grad is not None, name
         if name != "direction":  # with g = 0 at initialisation, V gets no gradient yet
-            assert param.grad[..., :2].abs().sum() > 0, f"k branch of {name}"
-            assert param.grad[..., 2:].abs().sum() > 0, f"x0 branch of {name}"
+            # nn.Linear keeps its output units in dim 0; the weight-normalised tensors in their last dim
+            k_grad, x0_grad = param.grad.chunk(2, dim=0 if name.startswith("branches.") else -1)
+            assert k_grad.abs().sum() > 0, f"k branch of {name}"
+            assert x0_grad.abs().sum() > 0, f"x0 branch of {name}"
     assert x.grad is not None and x.grad.abs().sum() > 0
 
 
@@ -135,17 +137,20 @@ def test_fused_param_head_matches_plain_reference(squash: str, branch_features: 
     out, ref = head(*args), plain(*args)
     assert th.allclose(out, ref, atol=1e-6)
     weights = th.randn(32, 3)
-    grads = th.autograd.grad((out * weights).sum(), [x, head.packed] + ([branch] if branch_features else []))
+    grads = th.autograd.grad(
+        (out * weights).sum(),
+        [x, head.branches.weight, head.branches.bias] + ([branch] if branch_features else []),
+    )
     ref_grads = th.autograd.grad(
         (ref * weights).sum(), [x, *plain.parameters()] + ([branch] if branch_features else [])
     )
     assert th.allclose(grads[0], ref_grads[0], atol=1e-5)
     k_w, k_b, x0_w, x0_b = ref_grads[1:5]
     n = 3
-    expected_packed = th.cat((th.cat((k_w, x0_w)).t(), th.cat((k_b, x0_b))[None]))
-    assert th.allclose(grads[1], expected_packed, atol=1e-5)
+    assert th.allclose(grads[1], th.cat((k_w, x0_w)), atol=1e-5)
+    assert th.allclose(grads[2], th.cat((k_b, x0_b)), atol=1e-5)
     if branch_features:
-        assert th.allclose(grads[2], ref_grads[5], atol=1e-5)
+        assert th.allclose(grads[3], ref_grads[5], atol=1e-5)
     k, x0 = head.activation_parameters(branch)
     k_ref, x0_ref = plain.activation_parameters(branch)
     assert th.allclose(k, k_ref, atol=1e-5) and th.allclose(x0, x0_ref, atol=1e-6) and k.shape == (32, n)
@@ -158,11 +163,17 @@ def test_fused_classic_head_matches_plain_reference() -> None:
     out, ref = head(x), plain(x)
     assert th.allclose(out, ref, atol=1e-6)
     weights = th.randn(16, 4)
-    grad_x, grad_packed = th.autograd.grad((out * weights).sum(), [x, head.packed])
-    ref_x, w1, b1, w2, b2 = th.autograd.grad((ref * weights).sum(), [x, *plain.parameters()])
+    grad_x, *grads = th.autograd.grad((out * weights).sum(), [x, *head.parameters()])
+    ref_x, *ref_grads = th.autograd.grad((ref * weights).sum(), [x, *plain.parameters()])
+    assert [name for name, _ in head.named_parameters()] == [
+        "hidden.weight",
+        "hidden.bias",
+        "output.weight",
+        "output.bias",
+    ]
     assert th.allclose(grad_x, ref_x, atol=1e-6)
-    expected = th.stack((th.cat((w1.t(), b1[None])), th.cat((w2.t(), b2[None]))))
-    assert th.allclose(grad_packed, expected, atol=1e-6)
+    for grad, ref_grad in zip(grads, ref_grads, strict=True):
+        assert th.allclose(grad, ref_grad, atol=1e-6)
 
 
 @pytest.mark.parametrize("weight_norm", [False, True])
@@ -197,7 +208,7 @@ def test_fused_heads_match_reference_for_unbatched_and_stacked_inputs(shape: tup
 
 def test_k_bounds_follow_the_dtype_and_stay_out_of_the_state_dict() -> None:
     head = _perturbed(ParamTanh(2, k_range=(0.5, 3.0)))
-    assert set(head.state_dict()) == {"packed"}
+    assert set(head.state_dict()) == {"branches.weight", "branches.bias"}
     double = _perturbed(ParamTanh(2, k_range=(0.5, 3.0))).double()
     double.load_state_dict(head.state_dict())
     x = th.randn(8, 2, dtype=th.float64) * 50

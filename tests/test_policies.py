@@ -155,7 +155,7 @@ def test_gradients_reach_trunk_and_both_branches() -> None:
     obs = th.randn(16, 3)
     model.actor(obs).pow(2).sum().backward()
     named = dict(model.actor.named_parameters())
-    for name in ("mu.0.weight", "mu.2.weight", "head.packed"):
+    for name in ("mu.0.weight", "mu.2.weight", "head.branches.weight"):
         grad = named[name].grad
         assert grad is not None and grad.abs().sum() > 0, name
 

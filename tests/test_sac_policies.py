@@ -155,9 +155,9 @@ def test_gradients_reach_mu_sigma_k_and_x0(algo: type[OffPolicyAlgorithm], branc
     for name in ("latent_pi.0.weight", "mu.0.weight" if use_sde else "mu.weight", sigma):
         grad = named[name].grad
         assert grad is not None and grad.abs().sum() > 0, name
-    grad = actor.head.packed.grad
+    grad = actor.head.branches.weight.grad
     assert grad is not None
-    assert grad[:, :2].abs().sum() > 0 and grad[:, 2:].abs().sum() > 0  # the k branch and the x0 branch
+    assert grad[:2].abs().sum() > 0 and grad[2:].abs().sum() > 0  # the k branch and the x0 branch
 
 
 # -- density of the whole actor, with gSDE ------------------------------------------------------------

@@ -157,7 +157,13 @@ def test_a_file_frozen_by_release_ac0c874_loads_with_a_fresh_actor_optimizer() -
         model = safe_load(path, TD3, "Pendulum-v1", device="cpu")
     with zipfile.ZipFile(path) as archive, archive.open("policy.pth") as weights:
         saved = th.load(weights, weights_only=True)
-    assert all(th.equal(saved[name], value) for name, value in model.policy.state_dict().items())
+    expected = {}  # the saved weights, the heads' layout-1 packed tensors converted to layout 2
+    for name, value in saved.items():
+        prefix, _, last = name.rpartition(".")
+        parts = sb3_paramact.ParamTanh.split_layout_1(value) if last == "packed" else {last: value}
+        expected.update({f"{prefix}.{part}": tensor for part, tensor in parts.items()})
+    state = model.policy.state_dict()
+    assert set(state) == set(expected) and all(th.equal(expected[name], value) for name, value in state.items())
     assert isinstance(model.actor, sb3_paramact.ParamTanhActor) and model.num_timesteps == 160
     freeze_trunk(model)  # and it fine-tunes
     model.learn(60, reset_num_timesteps=False)

@@ -7,6 +7,8 @@ import platform
 from importlib import metadata
 from typing import Any
 
+from sb3_paramact.layers import ParamTanh
+
 #: Packages whose versions every record keeps.
 VERSIONED_PACKAGES: tuple[str, ...] = (
     "sb3-paramact",
@@ -20,13 +22,15 @@ VERSIONED_PACKAGES: tuple[str, ...] = (
 
 
 def library_versions() -> dict[str, str]:
-    """Versions of Python and of the packages that decide a run's result (``"not installed"`` if absent)."""
+    """Versions of Python, of the packages that decide a run's result (``"not installed"`` if absent), and of
+    the heads' parameter layout (its rounding differs from one layout to the next)."""
     versions = {"python": platform.python_version()}
     for name in VERSIONED_PACKAGES:
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "not installed"
+    versions["head-layout"] = str(ParamTanh._version)
     return versions
 
 
