@@ -102,17 +102,21 @@ def _variants(args: argparse.Namespace, models: dict[str, str]) -> list[str]:
     return variants
 
 
+#: The preset fields that command-line options of the same name replace.
+PRESET_OPTIONS: tuple[str, ...] = (
+    "algo",
+    "seeds",
+    "n_timesteps",
+    "eval_episodes",
+    "max_steps",
+    "adapt_steps",
+    "eval_every",
+    "adapt_learning_starts",
+)
+
+
 def _preset(args: argparse.Namespace) -> Preset:
-    return PRESETS[args.preset].with_changes(
-        algo=args.algo,
-        seeds=args.seeds,
-        n_timesteps=args.n_timesteps,
-        eval_episodes=args.eval_episodes,
-        max_steps=args.max_steps,
-        adapt_steps=args.adapt_steps,
-        eval_every=args.eval_every,
-        adapt_learning_starts=args.adapt_learning_starts,
-    )
+    return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
 def resolve_config(args: argparse.Namespace) -> dict[str, Any]:

@@ -62,3 +62,11 @@ class Preset:
         if unknown:
             raise ValueError(f"unknown preset fields {unknown}; known: {sorted(names)}")
         return replace(self, **{key: value for key, value in changes.items() if value is not None})
+
+    def changed_by(self, args: Any, names: tuple[str, ...]) -> Preset:
+        """A copy with the fields ``names`` taken from the parsed options ``args`` where given (not ``None``).
+
+        Sequences (``--envs``) become tuples, as the preset keeps them.
+        """
+        changes = {name: getattr(args, name) for name in names}
+        return self.with_changes(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})

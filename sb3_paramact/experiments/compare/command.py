@@ -51,19 +51,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The preset fields that command-line options of the same name replace.
+PRESET_OPTIONS: tuple[str, ...] = (
+    "envs",
+    "algo",
+    "seeds",
+    "n_timesteps",
+    "trials",
+    "episodes",
+    "max_steps",
+    "eval_freq",
+    "eval_episodes",
+)
+
+
 def preset_from_args(args: argparse.Namespace) -> Preset:
     """The chosen preset with the command line's changes."""
-    return PRESETS[args.preset].with_changes(
-        envs=tuple(args.envs) if args.envs else None,
-        algo=args.algo,
-        seeds=args.seeds,
-        n_timesteps=args.n_timesteps,
-        trials=args.trials,
-        episodes=args.episodes,
-        max_steps=args.max_steps,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
-    )
+    return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
 def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
