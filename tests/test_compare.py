@@ -276,3 +276,15 @@ def test_ray_backend(tmp_path: Path) -> None:
     os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
     result = run_grid(specs, tmp_path, workers=1, backend="ray", stream=io.StringIO())
     assert result.finished == [specs[0].run_id] and not result.failed
+
+
+def test_the_report_names_the_release_layout_and_processor_of_its_records() -> None:
+    from sb3_paramact.experiments.compare.report import provenance
+
+    machine = {"cpu": "CPU X", "cpu_capability": "AVX2"}
+    old = {"versions": {"sb3-paramact": "0.1.0"}, "machine": machine}
+    new = {"versions": {"sb3-paramact": "0.2.0", "head-layout": "2"}, "machine": machine}
+    text = provenance([old, new, new])
+    assert text == (
+        "sb3-paramact 0.1.0 (head layout 1) on CPU X [AVX2]: 1 runs; sb3-paramact 0.2.0 (head layout 2) on CPU X [AVX2]: 2 runs"
+    )

@@ -9,6 +9,7 @@ import csv
 import io
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -382,6 +383,17 @@ def _activation_figure(env: str, run: dict[str, Any], trace: dict[str, np.ndarra
     return fig
 
 
+def provenance(records: Sequence[dict[str, Any]]) -> str:
+    """Which release, head layout and processor made the records, with run counts: runs agree bit for bit
+    only within one of these groups (a record without a ``head-layout`` entry predates layout 2)."""
+    groups = Counter(
+        f"sb3-paramact {r['versions'].get('sb3-paramact', '?')} (head layout {r['versions'].get('head-layout', '1')}) "
+        f"on {r['machine'].get('cpu', '?')} [{r['machine'].get('cpu_capability', '?')}]"
+        for r in records
+    )
+    return "; ".join(f"{group}: {count} runs" for group, count in sorted(groups.items()))
+
+
 def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any], reps: int = 2000) -> Path:
     """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``report.md`` and ``figures/`` for the grid.
 
@@ -425,6 +437,7 @@ def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any]
     lines += [
         f"- finished runs: {len(records)} of {len(specs)}"
         + (f"; missing or failed: {', '.join(missing)}" if missing else ""),
+        f"- made by: {provenance(records)}",
         "",
         "Episode reward: sum of rewards of a test episode (capped at the protocol's max steps). Step reward: "
         "episode reward divided by episode length. Mean ± std over all test episodes of all seeds (the "
