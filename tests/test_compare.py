@@ -286,5 +286,6 @@ def test_the_report_names_the_release_layout_and_processor_of_its_records() -> N
     new = {"versions": {"sb3-paramact": "0.2.0", "head-layout": "2"}, "machine": machine}
     text = provenance([old, new, new])
     assert text == (
-        "sb3-paramact 0.1.0 (head layout 1) on CPU X [AVX2]: 1 runs; sb3-paramact 0.2.0 (head layout 2) on CPU X [AVX2]: 2 runs"
+        "sb3-paramact 0.1.0 (head layout 1) on CPU X [AVX2]: 1 runs; "
+        "sb3-paramact 0.2.0 (head layout 2) on CPU X [AVX2]: 2 runs"
     )
