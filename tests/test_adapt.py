@@ -187,3 +187,45 @@ def test_eval_points() -> None:
     assert eval_points(1000, 250) == [250, 500, 750, 1000]
     assert eval_points(1000, 300) == [300, 600, 900, 1000]
     assert eval_points(5, 5) == [5]
+
+
+@pytest.fixture(scope="module")
+def compare_grid(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished tiny ``compare`` grid: DDPG on Pendulum, seeds 0 and 1 of param and classic."""
+    from sb3_paramact.experiments.compare.command import main as compare
+
+    out = tmp_path_factory.mktemp("compare") / "grid"
+    argv = ["--seeds", "2", "--n-timesteps", "300", "--trials", "1", "--episodes", "1", "--max-steps", "40",
+            "--eval-freq", "150", "--eval-episodes", "1", "--set", "learning_starts=100",
+            "--set", "policy_kwargs={net_arch: [8]}", "--workers", "1", "--bootstrap-reps", "50"]  # fmt: skip
+    assert compare([*argv, "--out", str(out)]) == 0
+    return out
+
+
+def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid: Path, tmp_path: Path) -> None:
+    result = run_cli(*QUICK, "--seeds", "2", "--models-from", str(compare_grid), "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert "0 runs to do" in result.stderr  # nothing pre-trained: the grid's models are used
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["seeds"] == [0, 1] and config["variants"] == ["param", "classic"]
+    for variant in ("param", "classic"):
+        paths = config["grid_models"][variant]
+        assert sorted(paths) == ["0", "1"] and paths["0"] != paths["1"]
+        for seed, path in paths.items():
+            assert f"__{variant}__seed{seed}__" in path and path.endswith("best_model.zip")
+            record = json.loads((tmp_path / "records" / f"{variant}__seed{seed}__head_only.json").read_text())
+            assert record["model_file"] == path
+
+
+def test_models_from_takes_only_what_the_grid_has(compare_grid: Path, tmp_path: Path) -> None:
+    with pytest.raises(SystemExit):
+        main([*QUICK, "--seeds", "0,5", "--models-from", str(compare_grid), "--out", str(tmp_path / "a")])
+    with pytest.raises(SystemExit):
+        main([*QUICK, "--algo", "td3", "--models-from", str(compare_grid), "--out", str(tmp_path / "b")])
+    with pytest.raises(SystemExit):
+        main([*QUICK, "--models-from", str(tmp_path), "--out", str(tmp_path / "c")])
+    seeds = subprocess.run(
+        [sys.executable, "-m", "sb3_paramact.adapt", *QUICK, "--seeds", "0,5", "--models-from", str(compare_grid),
+         "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert seeds.returncode == 2 and "--seeds [5] have no finished run of every variant" in seeds.stderr

@@ -39,7 +39,7 @@ from sb3_paramact.experiments.adapt.cells import (
     model_path,
     open_store,
 )
-from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, resolve_config
+from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
 from sb3_paramact.experiments.common.backends import GridResult, run_tasks
@@ -73,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="trained model file(s) of --algo and --env, at most one per variant (inferred from the policy "
         "class); default: train one per variant and seed with the registry's settings. Loading a model runs "
         "code stored in it: give only files you trust",
+    )
+    parser.add_argument(
+        "--models-from",
+        type=Path,
+        help="a compare output folder: adapt the best model of each of its finished runs of --algo on --env, "
+        "one per variant and seed (default seeds: those with a run of every variant; --seeds picks among "
+        "them). Loading a model runs code stored in it: give only folders you trust",
     )
     parser.add_argument(
         "--hyperparams",
@@ -146,13 +153,13 @@ def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str
         PretrainTask(config, variant, seed)
         for variant in config["variants"]
         for seed in config["seeds"]
-        if variant not in config["models"]
+        if given_model(config, variant, seed) is None
     ]
     failed = run_tasks(pretrain, execute_pretrain, store, **common).failed
     cells = []
     for variant in config["variants"]:
         for seed in config["seeds"]:
-            given = config["models"].get(variant)
+            given = given_model(config, variant, seed)
             source = Path(given) if given else out / model_path(variant, seed)
             if not given and f"pretrain__{variant}__seed{seed}" in failed:
                 continue

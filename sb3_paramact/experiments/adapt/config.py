@@ -12,6 +12,7 @@ from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
+from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams
 from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
@@ -68,29 +69,76 @@ def _response(args: argparse.Namespace, probe: gym.Env) -> dict[str, Any]:
     return response
 
 
+def _checked_variant(path: Path, algo: str, probe: gym.Env, option: str = "--model") -> str:
+    """The variant of the model file ``path``, after checking it against ``--algo`` and ``--env``."""
+    if not Path(path).is_file():
+        raise ValueError(f"{option} {str(path)!r} is not a file")
+    try:
+        model = ALGO_CLASSES[algo].load(path, device="cpu")
+    except Exception as error:
+        raise ValueError(f"{option} {str(path)!r} cannot be loaded as a {algo} model: {error}") from None
+    if algo_of(model) != algo:
+        raise ValueError(f"{option} {str(path)!r} is a {algo_of(model)} model, not --algo {algo}")
+    for what in ("observation_space", "action_space"):
+        if getattr(model, what) != getattr(probe, what):
+            raise ValueError(
+                f"{option} {str(path)!r} was trained with {what} {getattr(model, what)}, but --env "
+                f"{probe.spec.id if probe.spec else probe} has {getattr(probe, what)}"
+            )
+    return variant_of(model)
+
+
 def _given_models(paths: list[Path], algo: str, probe: gym.Env) -> dict[str, str]:
     """Variant -> resolved path of each ``--model``, each checked against ``--algo`` and ``--env``."""
     models: dict[str, str] = {}
     for path in paths:
-        if not Path(path).is_file():
-            raise ValueError(f"--model {str(path)!r} is not a file")
-        try:
-            model = ALGO_CLASSES[algo].load(path, device="cpu")
-        except Exception as error:
-            raise ValueError(f"--model {str(path)!r} cannot be loaded as a {algo} model: {error}") from None
-        if algo_of(model) != algo:
-            raise ValueError(f"--model {str(path)!r} is a {algo_of(model)} model, not --algo {algo}")
-        for what in ("observation_space", "action_space"):
-            if getattr(model, what) != getattr(probe, what):
-                raise ValueError(
-                    f"--model {str(path)!r} was trained with {what} {getattr(model, what)}, but --env "
-                    f"{probe.spec.id if probe.spec else probe} has {getattr(probe, what)}"
-                )
-        variant = variant_of(model)
+        variant = _checked_variant(path, algo, probe)
         if variant in models:
             raise ValueError(f"--model has two {variant!r} models: {models[variant]} and {path}")
         models[variant] = str(Path(path).resolve())
     return models
+
+
+def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[str, str]]:
+    """Variant -> seed -> best model of every finished ``compare`` run of ``algo`` on ``--env`` in ``directory``.
+
+    :raises ValueError: if the folder holds no such run, or two runs of one variant and seed (two budgets)
+    """
+    option = f"--models-from {str(directory)!r}"
+    if not (Path(directory) / "records").is_dir():
+        raise ValueError(f"{option} is not a compare output folder (it has no records/)")
+    env_id = probe.spec.id if probe.spec else str(probe)
+    found: dict[str, dict[str, str]] = {}
+    for record in open_store(Path(directory)).records():
+        config = record["config"]
+        if record["kind"] != RECORD_KIND or config["algo"] != algo or config["env_id"] != env_id:
+            continue
+        variant, seed = config["variant"], str(config["seed"])
+        best = [name for name in record["files"] if name.endswith("best_model.zip")]
+        if variant not in VARIANTS or not best:
+            continue
+        path = str((Path(directory) / best[0]).resolve())
+        if seed in found.get(variant, {}):
+            raise ValueError(f"{option} has two {variant!r} runs of seed {seed}: {found[variant][seed]} and {path}")
+        if _checked_variant(Path(path), algo, probe, option) != variant:
+            raise ValueError(f"{option}: {path} is not a {variant!r} model, as its record says")
+        found.setdefault(variant, {})[seed] = path
+    if not found:
+        raise ValueError(f"{option} has no finished {algo} runs on {env_id} of the variants {list(VARIANTS)}")
+    return found
+
+
+def _grid_seeds(grid: dict[str, dict[str, str]], variants: list[str], seeds: tuple[int, ...] | None) -> list[int]:
+    """The seeds to adapt: those asked for (each must have a model of every variant), else all that have."""
+    common = set.intersection(*(set(grid.get(v, {})) for v in variants))
+    if seeds is None:
+        if not common:
+            raise ValueError(f"--models-from has no seed with a finished run of every variant {variants}")
+        return sorted(int(seed) for seed in common)
+    missing = sorted(seed for seed in seeds if str(seed) not in common)
+    if missing:
+        raise ValueError(f"--seeds {missing} have no finished run of every variant {variants} in --models-from")
+    return list(seeds)
 
 
 def _variants(args: argparse.Namespace, models: dict[str, str]) -> list[str]:
@@ -98,7 +146,7 @@ def _variants(args: argparse.Namespace, models: dict[str, str]) -> list[str]:
         return [v for v in VARIANTS if v in models] if models else list(VARIANTS)
     variants = list(parse_variants(args.variants, list(VARIANTS)))
     if models and set(variants) != set(models):
-        raise ValueError(f"--variants {variants} does not match the variants of --model {sorted(models)}")
+        raise ValueError(f"--variants {variants} does not match the variants of the models given {sorted(models)}")
     return variants
 
 
@@ -119,6 +167,12 @@ def _preset(args: argparse.Namespace) -> Preset:
     return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
+def given_model(config: dict[str, Any], variant: str, seed: int) -> str | None:
+    """The model file given for ``variant`` and ``seed`` (``--models-from``, else ``--model``); None: train one."""
+    grid = config.get("grid_models", {}).get(variant, {})
+    return grid.get(str(seed)) or config["models"].get(variant)
+
+
 def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     """Check every option and return the run's full configuration (JSON-able); nothing is trained here.
 
@@ -127,7 +181,9 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     preset = _preset(args)
     algo, env_id = preset.algo, args.env
     registered = known_envs(algo)
-    if args.model is None and env_id not in registered:
+    if args.model and args.models_from:
+        raise ValueError("give --model or --models-from, not both")
+    if args.model is None and args.models_from is None and env_id not in registered:
         raise ValueError(f"--env must be one of {registered} for {algo} (or give --model), got {env_id!r}")
     try:
         probe = gym.make(env_id)
@@ -136,11 +192,13 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     try:
         response = _response(args, probe)
         models = _given_models(args.model or [], algo, probe)
+        grid = _grid_models(args.models_from, algo, probe) if args.models_from else {}
     finally:
         probe.close()
     if preset.eval_every > preset.adapt_steps:
         raise ValueError(f"--eval-every ({preset.eval_every}) must not exceed --adapt-steps ({preset.adapt_steps})")
-    variants = _variants(args, models)
+    variants = _variants(args, models or {variant: "" for variant in grid})
+    seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
     overrides = {**preset.overrides, **dict(args.overrides)}
     if preset.n_timesteps is not None:
@@ -149,7 +207,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     if env_id in registered:
         for variant in variants:
             settings[variant] = load_hyperparams(algo, env_id, variant, overrides)
-            if variant not in models:
+            if variant not in models and variant not in grid:
                 check_buildable(algo, env_id, settings[variant])
     elif dict(args.overrides) or args.n_timesteps:
         raise ValueError(f"--set and --n-timesteps need an env of the registry: {registered}")
@@ -158,8 +216,9 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         "algo": algo,
         "env": env_id,
         "variants": variants,
-        "seeds": list(preset.seeds),
+        "seeds": seeds,
         "models": models,
+        **({"grid_models": {v: grid[v] for v in variants}} if grid else {}),
         "settings": settings,
         "response": response,
         "adapt_steps": preset.adapt_steps,
