@@ -127,36 +127,42 @@ def evaluate_episodes(
     envs = [gym.make(env_id, **(env_kwargs or {})) for _ in range(min(n_envs, len(seeds)))]
     if wrapper is not None:
         envs = [wrapper(env) for env in envs]
-    pending = list(seeds)[::-1]
-    finished: list[EpisodeResult] = []
-    running: dict[int, tuple[_Episode, Any]] = {}  # env index -> (episode, last observation)
     try:
-        for index, env in enumerate(envs):
-            seed = int(pending.pop())
-            obs, _ = env.reset(seed=seed)
-            running[index] = (_Episode(seed), obs)
-        while running:
-            indices = sorted(running)
-            actions = act(_stack([running[i][1] for i in indices]))
-            for index, action in zip(indices, actions):
-                episode, _ = running[index]
-                obs, reward, terminated, truncated, _ = envs[index].step(action)
-                episode.actions.append(action)
-                episode.rewards.append(float(reward))
-                if not (terminated or truncated or len(episode.rewards) >= max_steps):
-                    running[index] = (episode, obs)
-                    continue
-                finished.append(episode.result())
-                if pending:
-                    seed = int(pending.pop())
-                    obs, _ = envs[index].reset(seed=seed)
-                    running[index] = (_Episode(seed), obs)
-                else:
-                    del running[index]
+        finished = _run_side_by_side(envs, act, list(seeds), max_steps)
     finally:
         for env in envs:
             env.close()
     return _in_seed_order(finished, list(seeds))
+
+
+def _run_side_by_side(envs: list[gym.Env], act: BatchedPolicy, seeds: list[int], max_steps: int) -> list[EpisodeResult]:
+    """One episode per seed on ``envs``, one batched action per step; each env takes the next seed when done."""
+    pending = seeds[::-1]
+    finished: list[EpisodeResult] = []
+    running: dict[int, tuple[_Episode, Any]] = {}  # env index -> (episode, last observation)
+    for index, env in enumerate(envs):
+        seed = int(pending.pop())
+        obs, _ = env.reset(seed=seed)
+        running[index] = (_Episode(seed), obs)
+    while running:
+        indices = sorted(running)
+        actions = act(_stack([running[i][1] for i in indices]))
+        for index, action in zip(indices, actions):
+            episode, _ = running[index]
+            obs, reward, terminated, truncated, _ = envs[index].step(action)
+            episode.actions.append(action)
+            episode.rewards.append(float(reward))
+            if not (terminated or truncated or len(episode.rewards) >= max_steps):
+                running[index] = (episode, obs)
+                continue
+            finished.append(episode.result())
+            if pending:
+                seed = int(pending.pop())
+                obs, _ = envs[index].reset(seed=seed)
+                running[index] = (_Episode(seed), obs)
+            else:
+                del running[index]
+    return finished
 
 
 def _in_seed_order(results: list[EpisodeResult], seeds: list[int]) -> list[EpisodeResult]:
