@@ -41,6 +41,7 @@ def test_tiny_run_produces_its_outputs(quick_run: tuple[Path, subprocess.Complet
         assert (out / name).is_file(), name
     assert (out / "adapt.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| param |" in result.stdout and "| classic |" in result.stdout
+    assert "| param | head_only |" in result.stdout and "step 200 |" in result.stdout  # the table while adapting
 
     with (out / "results.csv").open() as file:
         rows = list(csv.DictReader(file))
@@ -208,6 +209,7 @@ def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid
     assert "0 runs to do" in result.stderr  # nothing pre-trained: the grid's models are used
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["seeds"] == [0, 1] and config["variants"] == ["param", "classic"]
+    assert "| param | full | " in result.stdout and "[" in result.stdout.split("| param | full | ")[1].split("\n")[0]
     for variant in ("param", "classic"):
         paths = config["grid_models"][variant]
         assert sorted(paths) == ["0", "1"] and paths["0"] != paths["1"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ import numpy as np
 from sb3_paramact.experiments.adapt.cells import ARMS
 from sb3_paramact.experiments.common.records import RunStore, atomic_write_bytes, atomic_write_text
 from sb3_paramact.policies import VARIANTS
-from sb3_paramact.stats import MeanStd
+from sb3_paramact.stats import MeanStd, t_interval
 
 
 def result_rows(config: dict[str, Any], store: RunStore) -> list[dict[str, Any]]:
@@ -95,7 +96,37 @@ def summary_table(config: dict[str, Any], rows: list[dict[str, Any]], records: l
             f"{counts.get('head_only', '-')} / {counts.get('full', '-')} actor params |"
         )
     lines += ["", "The critic trains in both fine-tuning arms; 'no adaptation' keeps the weights unchanged."]
-    return "\n".join(lines)
+    return "\n".join([*lines, "", *_interval_table(config, rows)])
+
+
+def _interval_table(config: dict[str, Any], rows: list[dict[str, Any]]) -> list[str]:
+    """Per variant and arm, the mean test reward over seeds with its 95 % Student-t interval, at each step."""
+    steps = [0, *config["eval_steps"]]
+    lines = [
+        "Mean over seeds of the mean test reward [95 % Student-t CI], before the change and at each adaptation "
+        "step (step 0: right after the change):",
+        "",
+        "| variant | arm | before change | " + " | ".join(f"step {step}" for step in steps) + " |",
+        "|---|---|---|" + "---|" * len(steps),
+    ]
+    for variant in config["variants"]:
+        before = [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == "before_change"]
+        for arm in ("no_adaptation", "head_only", "full"):
+            cells = []
+            for step in steps:
+                source = "no_adaptation" if step == 0 else arm  # all arms start from the changed, unadapted model
+                values = [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == source
+                          and r["adapt_step"] == step]  # fmt: skip
+                cells.append(_with_interval(values))
+            lines.append(f"| {variant} | {arm} | {_with_interval(before)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _with_interval(values: list[float]) -> str:
+    if not values:
+        return "-"
+    mean, low, high = t_interval(values)
+    return f"{mean:.1f}" + ("" if math.isnan(low) else f" [{low:.1f}, {high:.1f}]")
 
 
 ARM_STYLES = {
