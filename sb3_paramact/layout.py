@@ -35,18 +35,24 @@ def _layout_1_parameters(module: nn.Module, names: list[str]) -> list[_OldParame
         for prefix, head in module.named_modules()
         if isinstance(head, ParamTanh | ClassicTanh) and not head.weight_norm
     }
+    own = {
+        prefix: tuple(f"{prefix}.{n}" if prefix else n for n, _ in head.named_parameters())
+        for prefix, head in heads.items()
+    }
+    head_of = {name: prefix for prefix, parts in own.items() for name in parts}  # parameter name -> its head
     old: list[_OldParameter] = []
+    listed: set[str] = set()
     for name in names:
-        prefix = next((p for p in heads if name.startswith(f"{p}." if p else "")), None)
+        prefix = head_of.get(name)
         if prefix is None:
             old.append(_OldParameter((name,)))
-            continue
-        if old and old[-1].split is not None and old[-1].names[0].startswith(f"{prefix}." if prefix else ""):
-            continue  # the head's other tensors: already listed with its first one
-        parts = tuple(f"{prefix}.{part}" if prefix else part for part in heads[prefix].state_dict())
-        if name != parts[0]:
-            return []  # the head's tensors are not contiguous in this optimizer: not SB3's layout
-        old.append(_OldParameter(parts, heads[prefix].split_layout_1))
+        elif prefix not in listed:  # a head's tensors become one packed tensor, listed with its first one
+            parts = tuple(n for n in names if head_of.get(n) == prefix)
+            start = names.index(parts[0])
+            if parts != own[prefix] or tuple(names[start : start + len(parts)]) != parts:
+                return []  # the head's tensors are not together and in order in this optimizer: not SB3's layout
+            old.append(_OldParameter(parts, heads[prefix].split_layout_1))
+            listed.add(prefix)
     return old
 
 

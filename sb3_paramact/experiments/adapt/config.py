@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -141,7 +142,7 @@ def _grid_seeds(grid: dict[str, dict[str, str]], variants: list[str], seeds: tup
     return list(seeds)
 
 
-def _variants(args: argparse.Namespace, models: dict[str, str]) -> list[str]:
+def _variants(args: argparse.Namespace, models: Collection[str]) -> list[str]:
     if args.variants is None:
         return [v for v in VARIANTS if v in models] if models else list(VARIANTS)
     variants = list(parse_variants(args.variants, list(VARIANTS)))
@@ -197,7 +198,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         probe.close()
     if preset.eval_every > preset.adapt_steps:
         raise ValueError(f"--eval-every ({preset.eval_every}) must not exceed --adapt-steps ({preset.adapt_steps})")
-    variants = _variants(args, models or {variant: "" for variant in grid})
+    variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
     overrides = {**preset.overrides, **dict(args.overrides)}

@@ -7,8 +7,6 @@ import platform
 from importlib import metadata
 from typing import Any
 
-from sb3_paramact.layers import ParamTanh
-
 #: Packages whose versions every record keeps.
 VERSIONED_PACKAGES: tuple[str, ...] = (
     "sb3-paramact",
@@ -30,6 +28,8 @@ def library_versions() -> dict[str, str]:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "not installed"
+    from sb3_paramact.layers import ParamTanh  # here, as torch in machine_info: importing this module stays light
+
     versions["head-layout"] = str(ParamTanh._version)
     return versions
 
