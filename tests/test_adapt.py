@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -217,6 +218,20 @@ def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid
             assert f"__{variant}__seed{seed}__" in path and path.endswith("best_model.zip")
             record = json.loads((tmp_path / "records" / f"{variant}__seed{seed}__head_only.json").read_text())
             assert record["model_file"] == path
+
+
+def test_a_grid_model_left_out_of_the_checkout_is_named(
+    compare_grid: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    grid = tmp_path / "grid"
+    shutil.copytree(compare_grid, grid)
+    (lost,) = sorted(grid.glob("runs/*__classic__seed1__*/best_model.zip"))
+    lost.unlink()
+    with pytest.raises(SystemExit):
+        main([*QUICK, "--models-from", str(grid), "--out", str(tmp_path / "out")])
+    error = capsys.readouterr().err
+    assert f"{lost} (of finished run" in error and "is not in this checkout" in error
+    assert not (tmp_path / "out" / "records").exists()
 
 
 def test_models_from_takes_only_what_the_grid_has(compare_grid: Path, tmp_path: Path) -> None:

@@ -216,10 +216,19 @@ def test_a_damaged_record_is_named_and_its_run_redone(tmp_path: Path) -> None:
     assert second.damaged == [run_id] and second.finished == [run_id]
     assert f"damaged record {path}" in log.getvalue()
     assert store.load(run_id)["test_mean_reward"] == reward  # same seed, same machine: the same result
-    (tmp_path / "runs" / run_id / "best_model.zip").unlink()  # a finished run whose model is lost
+    model = tmp_path / "runs" / run_id / "best_model.zip"
+    saved = model.read_bytes()
+    model.unlink()  # a checkout that keeps large models out of git: the run stays finished
+    third = run_grid(specs, tmp_path, workers=1, stream=io.StringIO())
+    assert third.skipped == [run_id] and not third.damaged and not third.finished
+    model.write_bytes(saved[:-1])  # but a model that is there must be the one the record vouches for
     log = io.StringIO()
-    third = run_grid(specs, tmp_path, workers=1, stream=log)
-    assert third.damaged == [run_id] and "best_model.zip is missing" in log.getvalue()
+    fourth = run_grid(specs, tmp_path, workers=1, stream=log)
+    assert fourth.damaged == [run_id] and "best_model.zip does not match its checksum" in log.getvalue()
+    (tmp_path / "runs" / run_id / "trace.npz").unlink()  # a result file is required
+    log = io.StringIO()
+    fifth = run_grid(specs, tmp_path, workers=1, stream=log)
+    assert fifth.damaged == [run_id] and "trace.npz is missing" in log.getvalue()
 
 
 def test_report_only_trains_nothing_and_rebuilds_the_same_report(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from sb3_paramact.experiments.common.records import RunStore, atomic_write_text, make_record
+from sb3_paramact.experiments.common.records import RunStore, atomic_write_text, make_record, sha256
 
 REQUIRED = {"demo": ("score",)}
 
@@ -76,3 +76,26 @@ def test_files_honour_the_umask(tmp_path: Path, mask: int) -> None:
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "f.txt").stat().st_mode) == 0o666 & ~mask
+
+
+def test_an_artifact_may_be_absent_but_not_different(tmp_path: Path) -> None:
+    store = RunStore(tmp_path, REQUIRED)
+    files, artifacts = {"runs/r1/trace.npz": b"trace"}, {"runs/r1/model.zip": b"weights"}
+    record = make_record("demo", "r1", {}, {"score": 1.0}, files, {}, {}, artifacts)
+    store.save(record, {**files, **artifacts})
+    assert record["artifacts"] == {"runs/r1/model.zip": sha256(b"weights")} and store.is_done("r1")
+    assert store.artifact(record, "model.zip") == tmp_path / "runs/r1/model.zip"
+    assert store.artifact(record, "trace.npz") == tmp_path / "runs/r1/trace.npz"
+    assert store.artifact(record, "other.bin") is None
+    (tmp_path / "runs/r1/model.zip").write_bytes(b"changed")
+    found = store.verify("r1")
+    assert found is not None and "artifact" in found.reason and "model.zip does not match" in found.reason
+    (tmp_path / "runs/r1/model.zip").unlink()
+    assert store.is_done("r1")
+    with pytest.raises(FileNotFoundError, match=r"model\.zip \(of finished run r1\) is not in this checkout"):
+        store.artifact(record, "model.zip")
+
+
+def test_a_file_cannot_be_both_required_and_an_artifact() -> None:
+    with pytest.raises(ValueError, match="both as files and as artifacts"):
+        make_record("demo", "r1", {}, {}, {"a": b"1"}, {}, {}, {"a": b"1"})

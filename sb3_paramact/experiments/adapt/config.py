@@ -110,15 +110,21 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
         raise ValueError(f"{option} is not a compare output folder (it has no records/)")
     env_id = probe.spec.id if probe.spec else str(probe)
     found: dict[str, dict[str, str]] = {}
-    for record in open_store(Path(directory)).records():
+    store = open_store(Path(directory))
+    for record in store.records():
         config = record["config"]
         if record["kind"] != RECORD_KIND or config["algo"] != algo or config["env_id"] != env_id:
             continue
         variant, seed = config["variant"], str(config["seed"])
-        best = [name for name in record["files"] if name.endswith("best_model.zip")]
-        if variant not in VARIANTS or not best:
+        if variant not in VARIANTS:
             continue
-        path = str((Path(directory) / best[0]).resolve())
+        try:
+            best = store.artifact(record, "best_model.zip")
+        except FileNotFoundError as error:
+            raise ValueError(f"{option}: {error}") from None
+        if best is None:
+            continue
+        path = str(best.resolve())
         if seed in found.get(variant, {}):
             raise ValueError(f"{option} has two {variant!r} runs of seed {seed}: {found[variant][seed]} and {path}")
         if _checked_variant(Path(path), algo, probe, option) != variant:

@@ -4,6 +4,11 @@ A record is finished exactly when its file exists and verifies: it parses, carri
 :data:`SCHEMA`, its checksum matches its content, it has the fields its kind requires, and every file it
 lists exists with the recorded SHA-256. Anything else is damaged: :meth:`RunStore.verify` says why, and
 :meth:`RunStore.quarantine` moves it aside (``<name>.damaged``) so that the run is done again.
+
+A record may also list *artifacts* (e.g. a trained model): files it vouches for when present but does
+not need, so that a checkout which leaves large ones out of git still holds the finished run. An
+artifact that is present must match its SHA-256; :meth:`RunStore.artifact` finds one and says clearly
+when it is absent.
 """
 
 from __future__ import annotations
@@ -84,8 +89,9 @@ def make_record(
     files: dict[str, bytes],
     versions: dict[str, str],
     machine: dict[str, Any],
+    artifacts: dict[str, bytes] | None = None,
 ) -> dict[str, Any]:
-    """A finished run's record: its result fields beside the common ones, and the checksums of ``files``.
+    """A finished run's record: its result fields beside the common ones, and the checksums of its files.
 
     :param kind: What ran (e.g. ``"compare-run"``, ``"adapt-cell"``); decides the required result fields
     :param run_id: The run's id (the record's file name)
@@ -94,6 +100,7 @@ def make_record(
     :param files: Relative path (to the output folder) -> content of each file the run produced
     :param versions: Library versions (:func:`~sb3_paramact.experiments.common.machine.library_versions`)
     :param machine: The machine (:func:`~sb3_paramact.experiments.common.machine.machine_info`)
+    :param artifacts: Relative path -> content of each file the record vouches for but does not need
     """
     clash = sorted(set(result) & set(COMMON_FIELDS))
     if clash:
@@ -108,6 +115,11 @@ def make_record(
         "machine": machine,
         "files": {relative: sha256(content) for relative, content in sorted(files.items())},
     }
+    if artifacts:
+        overlap = sorted(set(artifacts) & set(files))
+        if overlap:
+            raise ValueError(f"{overlap} are listed both as files and as artifacts")
+        record["artifacts"] = {relative: sha256(content) for relative, content in sorted(artifacts.items())}
     # Round-trip through JSON so that the checksum is of what a reader will see.
     record = json.loads(json.dumps(record, default=jsonable))
     record["checksum"] = sha256(_canonical(record))
@@ -178,6 +190,13 @@ class RunStore:
                 return Damage(path, f"its file {file} is missing")
             if sha256(file.read_bytes()) != digest:
                 return Damage(path, f"its file {file} does not match its checksum")
+        artifacts = record.get("artifacts", {})
+        if not isinstance(artifacts, dict):
+            return Damage(path, f"its artifacts are not a mapping but {type(artifacts).__name__}")
+        for relative, digest in artifacts.items():
+            file = self.root / relative
+            if file.is_file() and sha256(file.read_bytes()) != digest:
+                return Damage(path, f"its artifact {file} does not match its checksum")
         return None
 
     def is_done(self, run_id: str) -> bool:
@@ -207,6 +226,23 @@ class RunStore:
             raise ValueError(f"run record {damage}")
         data: dict[str, Any] = json.loads(self.path(run_id).read_text(encoding="utf-8"))
         return data
+
+    def artifact(self, record: dict[str, Any], suffix: str) -> Path | None:
+        """The file of ``record`` (required or artifact) whose path ends with ``suffix``; None if it lists none.
+
+        :raises FileNotFoundError: naming the file and the run, if the record lists it but it is absent
+        """
+        listed = [*record["files"], *record.get("artifacts", {})]
+        matches = [relative for relative in listed if relative.endswith(suffix)]
+        if not matches:
+            return None
+        file = self.root / matches[0]
+        if not file.is_file():
+            raise FileNotFoundError(
+                f"{file} (of finished run {record['run_id']}) is not in this checkout: large artifacts are kept "
+                f"out of git; remove {self.path(record['run_id'])} and rerun the grid to make it again"
+            )
+        return file
 
     def run_ids(self) -> list[str]:
         """The ids of every record file (verified or not), sorted."""

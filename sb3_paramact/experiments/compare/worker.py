@@ -192,7 +192,9 @@ def _execute(spec: RunSpec, work: Path, reporter: StepReporter, command: str | N
     trace = trace_episode(best, spec)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **trace)  # type: ignore[arg-type]
-    files = {f"runs/{run_id}/best_model.zip": best_path.read_bytes(), f"runs/{run_id}/trace.npz": buffer.getvalue()}
+    files = {f"runs/{run_id}/trace.npz": buffer.getvalue()}
+    # The model is an artifact: the results do not need it, and a checkout may leave large ones out of git.
+    artifacts = {f"runs/{run_id}/best_model.zip": best_path.read_bytes()}
     result = {
         "policy_class": type(best.policy).__name__,
         "train_seconds": train_seconds,
@@ -205,7 +207,10 @@ def _execute(spec: RunSpec, work: Path, reporter: StepReporter, command: str | N
         "pid": os.getpid(),
         "command": command,
     }
-    record = make_record(RECORD_KIND, run_id, spec.to_dict(), result, files, library_versions(), machine_info())
+    record = make_record(
+        RECORD_KIND, run_id, spec.to_dict(), result, files, library_versions(), machine_info(), artifacts
+    )
+    files.update(artifacts)
     # TensorBoard event files travel too, but the record does not vouch for them: they are logs, not results.
     if (work / "tb").is_dir():
         files.update(_read_tree(work / "tb", "tb"))
