@@ -243,6 +243,28 @@ def test_report_only_trains_nothing_and_rebuilds_the_same_report(tmp_path: Path)
     assert [line for line in again if "wall time" not in line and "command" not in line] == strip
 
 
+def test_a_report_of_part_of_a_folder_s_runs_goes_to_its_own_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, part = tmp_path / "grid", tmp_path / "grid" / "classic-only"
+    argv = [*TINY, "--seeds", "1", "--workers", "1", "--out", str(out)]
+    assert main(argv) == 0
+    whole = (out / "report.md").read_text()
+    assert main([*argv, "--variants", "classic", "--report-only", "--report-dir", str(part)]) == 0
+    assert (out / "report.md").read_text() == whole  # the folder's own report is left as it was
+    report = (part / "report.md").read_text()
+    assert "finished runs: 1 of 1" in report and "| Learnable Tanh (param) | not run |" in report
+    assert "![action traces](figures/Pendulum-v1_actions.png)" in report
+    assert (part / "figures" / "Pendulum-v1_actions.png").is_file() and not (part / "records").exists()
+    assert [json.loads(line)["config"]["variant"] for line in (part / "runs.jsonl").read_text().splitlines()] == [
+        "classic"
+    ]
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit):
+        main([*argv, "--report-only", "--report-dir", str(tmp_path / "file")])
+    assert "--report-dir" in capsys.readouterr().err
+
+
 def test_the_field_s_variants_run_beside_the_paper_s_pair(tmp_path: Path) -> None:
     variants = ["classic", "param-caps", "mlp", "param-lockstep"]
     argv = [*TINY, "--seeds", "2", "--n-timesteps", "200", "--variants", *variants, "--workers", "2"]

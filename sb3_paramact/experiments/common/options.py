@@ -115,12 +115,12 @@ def add_shared_options(
     parser.add_argument("--out", type=Path, help="output folder (default: results/<command>-<preset>)")
 
 
-def check_out_dir(path: Path) -> Path:
-    """Create the output folder, or raise ValueError naming it when that is impossible."""
+def check_out_dir(path: Path, option: str = "--out") -> Path:
+    """Create the output folder, or raise ValueError naming it (and ``option``) when that is impossible."""
     if path.exists() and not path.is_dir():
-        raise ValueError(f"--out {str(path)!r} exists and is not a folder")
+        raise ValueError(f"{option} {str(path)!r} exists and is not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise ValueError(f"--out {str(path)!r} cannot be created: {error.strerror or error}") from None
+        raise ValueError(f"{option} {str(path)!r} cannot be created: {error.strerror or error}") from None
     return path

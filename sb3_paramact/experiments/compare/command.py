@@ -48,6 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--report-only", action="store_true", help="rewrite the report from the finished records; train nothing"
     )
+    parser.add_argument(
+        "--report-dir",
+        type=Path,
+        help="where the report, its tables and figures go (default: --out); records and runs stay in --out",
+    )
     return parser
 
 
@@ -97,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         preset, specs = grid_from_args(args)
         out_dir = check_out_dir(args.out or Path("results") / f"compare-{args.preset}")
+        report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
     if args.backend == "ray" and not args.report_only:
@@ -132,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         failed = result.failed
         counts = summary_counts(result.finished, result.skipped, list(result.failed))
-    report = write_report(out_dir, specs, _header(args, preset, command, time.time() - start), args.bootstrap_reps)
+    header = _header(args, preset, command, time.time() - start)
+    report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)

@@ -394,31 +394,40 @@ def provenance(records: Sequence[dict[str, Any]]) -> str:
     return "; ".join(f"{group}: {count} runs" for group, count in sorted(groups.items()))
 
 
-def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any], reps: int = 2000) -> Path:
+def write_report(
+    out_dir: Path,
+    specs: Sequence[RunSpec],
+    header: dict[str, Any],
+    reps: int = 2000,
+    report_dir: Path | None = None,
+) -> Path:
     """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``report.md`` and ``figures/`` for the grid.
 
-    :param out_dir: The comparison's output folder
+    :param out_dir: The comparison's output folder (its records and run files)
     :param specs: The grid; runs without a finished record are listed as missing
     :param header: Command, preset and settings to state at the top of the report
     :param reps: Bootstrap repetitions
+    :param report_dir: Where the report's files go (default ``out_dir``), so that two grids over one
+        folder's runs (e.g. the paper's pair and the same runs beside CAPS) keep a report each
     :return: The path of ``report.md``
     """
     store = open_store(out_dir)
+    report_dir = report_dir or out_dir
     records = [store.load(spec.run_id) for spec in specs if store.is_done(spec.run_id)]
     missing = [spec.run_id for spec in specs if not store.is_done(spec.run_id)]
     rows = episode_rows(records)
 
     lines_jsonl = [json.dumps({k: v for k, v in r.items() if k != "episodes"}, sort_keys=True) for r in records]
-    atomic_write_text(out_dir / "runs.jsonl", "".join(line + "\n" for line in lines_jsonl))
+    atomic_write_text(report_dir / "runs.jsonl", "".join(line + "\n" for line in lines_jsonl))
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write_text(out_dir / "episodes.csv", text.getvalue())
+    atomic_write_text(report_dir / "episodes.csv", text.getvalue())
 
     grouped = _by_env_variant(records)
     summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
-    atomic_write_text(out_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
+    atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
 
     for env, by_variant in grouped.items():
         env_rows = [r for r in rows if r["env_id"] == env]
@@ -430,7 +439,7 @@ def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any]
         if NEW in traces and "k" in traces[NEW][1]:
             figures["activation"] = _activation_figure(env, *traces[NEW])
         for name, figure in figures.items():
-            atomic_write_bytes(out_dir / "figures" / f"{env}_{name}.png", _png(figure))
+            atomic_write_bytes(report_dir / "figures" / f"{env}_{name}.png", _png(figure))
 
     lines = ["# sb3-paramact comparison: parameterised vs classic tanh actor head", ""]
     lines += [f"- {key}: `{value}`" for key, value in header.items()]
@@ -451,6 +460,6 @@ def write_report(out_dir: Path, specs: Sequence[RunSpec], header: dict[str, Any]
         lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)
     for env, summary in summaries.items():
         lines += _env_section(env, summary)
-    report = out_dir / "report.md"
+    report = report_dir / "report.md"
     atomic_write_text(report, "\n".join(lines))
     return report
