@@ -107,12 +107,14 @@ def test_tiny_grid_end_to_end_with_interruption(tmp_path: Path) -> None:
         assert stats["episode_reward"]["std"] == pytest.approx(rewards.std())
         assert stats["step_reward"]["mean"] == pytest.approx(steps.mean())
         assert f"{rewards.mean():.2f} ± {rewards.std():.2f}" in report
+        assert stats["budget"] == "300 steps, net_arch [8]"
         seed_scores = [
             np.mean([float(r["reward"]) for r in rows if r["variant"] == variant and int(r["seed"]) == s])
             for s in (0, 1)
         ]
         assert stats["seed_scores"] == pytest.approx(seed_scores)
         means[variant] = rewards.mean()
+    assert "| training budget | 300 steps, net_arch [8] | 300 steps, net_arch [8] |" in report
     improvement = 100 * (means["param"] - means["classic"]) / abs(means["classic"])
     assert summary["comparison"]["episode_improvement"] == pytest.approx(improvement)
     assert f"{improvement:.2f} %" in report
@@ -241,6 +243,18 @@ def test_report_only_trains_nothing_and_rebuilds_the_same_report(tmp_path: Path)
     strip = [line for line in report.splitlines() if "wall time" not in line and "command" not in line]
     again = (tmp_path / "report.md").read_text().splitlines()
     assert [line for line in again if "wall time" not in line and "command" not in line] == strip
+
+
+def test_the_report_states_each_env_s_own_budget(tmp_path: Path) -> None:
+    from sb3_paramact.experiments.compare.presets import PRESETS
+
+    assert main(["--preset", "paper-lite", "--report-only", "--out", str(tmp_path)]) == 0
+    header = (tmp_path / "report.md").read_text().split("\n\n")[1]
+    for env, changes in PRESETS["paper-lite"].env_overrides.items():
+        line = next(line for line in header.splitlines() if line.startswith(f"- overrides for {env}:"))
+        assert f"'n_timesteps': {changes['n_timesteps']}" in line and "'net_arch'" in line
+    assert main(["--preset", "paper-lite", "--envs", "Pendulum-v1", "--report-only", "--out", str(tmp_path)]) == 0
+    assert "overrides for" not in (tmp_path / "report.md").read_text()
 
 
 def test_a_report_of_part_of_a_folder_s_runs_goes_to_its_own_folder(

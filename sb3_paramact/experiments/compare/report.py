@@ -109,6 +109,18 @@ def _curve_band(runs: list[dict[str, Any]]) -> dict[str, list[float]]:
     return rows
 
 
+def training_budget(runs: Sequence[dict[str, Any]]) -> str:
+    """The training steps and ``net_arch`` of ``runs``, as the report states them (distinct ones joined)."""
+    budgets = []
+    for run in runs:
+        config = run["config"]
+        net_arch = config["settings"].get("policy_kwargs", {}).get("net_arch", "the policy's default")
+        budget = f"{config['n_timesteps']} steps, net_arch {net_arch}"
+        if budget not in budgets:
+            budgets.append(budget)
+    return "; ".join(budgets)
+
+
 def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int = 2000) -> dict[str, Any]:
     """The numbers of one environment's section of the report."""
     summary: dict[str, Any] = {"variants": {}}
@@ -128,6 +140,7 @@ def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int = 2000)
                 f"seed_{key}": [float(np.mean([e[key] for e in run["episodes"]])) for run in runs] for key in SMOOTHNESS
             },
             "best_timestep": [run["best_timestep"] for run in runs],
+            "budget": training_budget(runs),
             "curve": _curve_band(runs),
             "iqm": iqm_interval([float(np.mean([e["reward"] for e in run["episodes"]])) for run in runs], reps=reps),
         }
@@ -237,6 +250,7 @@ def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
 
     row("runs (seeds)", [f"{variants[v]['runs']} ({', '.join(map(str, variants[v]['seeds']))})" for v in present])
+    row("training budget", [variants[v]["budget"] for v in present])
     row("test episodes", [str(variants[v]["episodes"]) for v in present])
     row("per-seed mean test reward", [", ".join(_fmt(s, 1) for s in variants[v]["seed_scores"]) for v in present])
     comparison = summary.get("comparison")
