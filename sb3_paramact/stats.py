@@ -107,10 +107,15 @@ def _seeded_global_numpy(seed: int) -> Iterator[None]:
 def iqm_interval(
     scores: Sequence[float] | np.ndarray, reps: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
-    """``(iqm, low, high)`` with rliable's stratified percentile bootstrap over runs (one task)."""
+    """``(iqm, low, high)`` with rliable's stratified percentile bootstrap over runs (one task).
+
+    With fewer than two runs there is no spread to resample: the interval is ``(nan, nan)``.
+    """
     from rliable import library
 
     matrix = np.asarray(scores, np.float64).reshape(-1, 1)
+    if len(matrix) < 2:
+        return iqm(matrix.ravel()), math.nan, math.nan
     with _seeded_global_numpy(seed):
         point, interval = library.get_interval_estimates(
             {"x": matrix},
@@ -127,11 +132,14 @@ def probability_of_improvement(
 ) -> tuple[float, float, float]:
     """``(P(X > Y), low, high)``: rliable's probability that a run of X beats a run of Y, with its 95 % CI.
 
-    Ties count one half (the Mann-Whitney U statistic divided by ``len(x) * len(y)``).
+    Ties count one half (the Mann-Whitney U statistic divided by ``len(x) * len(y)``). With fewer than two
+    runs on either side the interval is ``(nan, nan)``: one draw gives a point, not an interval.
     """
     from rliable import library
 
     pair = [np.asarray(x, np.float64).reshape(-1, 1), np.asarray(y, np.float64).reshape(-1, 1)]
+    if min(len(pair[0]), len(pair[1])) < 2:
+        return improvement_probability(*pair), math.nan, math.nan
     with _seeded_global_numpy(seed):
         point, interval = library.get_interval_estimates({"p": pair}, improvement_probability, reps=reps)
     low, high = np.ravel(interval["p"])

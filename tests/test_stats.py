@@ -54,6 +54,15 @@ def test_probability_of_improvement_by_hand() -> None:
     assert probability_of_improvement([5.0, 6.0], [1.0, 2.0], reps=200)[0] == 1.0
 
 
+def test_one_seed_gives_a_point_and_no_interval() -> None:
+    point, low, high = iqm_interval([45.8], reps=200)
+    assert point == 45.8 and math.isnan(low) and math.isnan(high)
+    p, low, high = probability_of_improvement([45.8], [-19.8, 3.0], reps=200)
+    assert p == 1.0 and math.isnan(low) and math.isnan(high)
+    p, low, high = probability_of_improvement([1.0, 2.0], [0.0, 3.0], reps=200)
+    assert p == 0.5 and 0.0 <= low <= high <= 1.0
+
+
 def test_welch_by_hand() -> None:
     a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.0, 4.0, 6.0, 8.0, 10.0])
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
