@@ -52,6 +52,10 @@ class Preset:
     eval_every: int = 1000
     adapt_learning_starts: int = 500
 
+    def overrides_for(self, env_id: str, overrides: dict[str, Any]) -> dict[str, Any]:
+        """The settings ``env_id`` runs with over the registry's: the preset's, its own, then ``overrides``."""
+        return {**self.overrides, **self.env_overrides.get(env_id, {}), **overrides}
+
     def with_changes(self, **changes: Any) -> Preset:
         """A copy with the given fields replaced; ``None`` values leave a field as it is.
 

@@ -92,9 +92,9 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
         "test protocol": f"{preset.trials} trials x {preset.episodes} episodes, at most {preset.max_steps} steps",
         "overrides of the registry": {**preset.overrides, **dict(args.overrides)},
         **{
-            f"overrides for {env}": {**preset.overrides, **changes, **dict(args.overrides)}
-            for env, changes in preset.env_overrides.items()
-            if env in preset.envs
+            f"overrides for {env}": preset.overrides_for(env, dict(args.overrides))
+            for env in preset.envs
+            if env in preset.env_overrides
         },
         "wall time of this invocation (s)": round(seconds, 1),
     }

@@ -23,7 +23,7 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
     specs = []
     for env_id in preset.envs:
-        merged = {**preset.overrides, **preset.env_overrides.get(env_id, {}), **overrides}
+        merged = preset.overrides_for(env_id, overrides)
         for variant in variants:
             algo = VARIANTS[variant].algo(preset.algo)
             settings = VARIANTS[variant].settings(preset.algo, env_id, merged, preset.n_timesteps)
