@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -117,6 +118,23 @@ def test_given_model_infers_its_variant(
     ]
 
 
+def test_adapting_writes_nothing_to_the_models_own_tensorboard_folder(
+    quick_run: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path
+) -> None:
+    from stable_baselines3 import DDPG
+
+    # A model keeps the TensorBoard folder it was trained with; adapt must not recreate it.
+    stale = tmp_path / "trained-with" / "tb"
+    model = DDPG.load(quick_run[0] / "models" / "classic__seed1.zip", device="cpu")
+    model.tensorboard_log = str(stale)
+    model.save(tmp_path / "model.zip")
+    result = run_cli("--preset", "quick", "--time-constant", "3", "--model", str(tmp_path / "model.zip"),
+                     "--out", str(tmp_path / "out"))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "out" / "records" / "classic__seed1__full.json").is_file()
+    assert not stale.parent.exists()
+
+
 def test_a_damaged_cell_is_named_and_redone(
     quick_run: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path
 ) -> None:
@@ -218,6 +236,16 @@ def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid
             assert f"__{variant}__seed{seed}__" in path and path.endswith("best_model.zip")
             record = json.loads((tmp_path / "records" / f"{variant}__seed{seed}__head_only.json").read_text())
             assert record["model_file"] == path
+
+
+def test_a_grid_model_names_no_temporary_tensorboard_folder(compare_grid: Path) -> None:
+    # Each run trains with a TensorBoard folder under a temporary directory that is gone afterwards.
+    models = sorted(compare_grid.glob("runs/*/best_model.zip"))
+    assert len(models) == 4
+    for path in models:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        assert "policy_class" in data and data.get("tensorboard_log") is None, path
 
 
 def test_a_grid_model_left_out_of_the_checkout_is_named(

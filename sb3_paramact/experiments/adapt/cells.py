@@ -155,6 +155,9 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
     extra: dict[str, Any] = {
         "buffer_size": max(config["adapt_steps"], 1),
         "learning_starts": config["adapt_learning_starts"],
+        # A model keeps the TensorBoard folder it was trained with (a compare run's was temporary);
+        # adapting writes no TensorBoard logs, so none goes to that folder.
+        "tensorboard_log": None,
     }
     if "noise_type" in settings:
         extra["action_noise"] = make_action_noise(settings["noise_type"], settings.get("noise_std"), env.action_space)

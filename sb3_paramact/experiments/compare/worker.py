@@ -63,7 +63,9 @@ class BestCheckpointCallback(BaseCallback):
         self.logger.dump(self.num_timesteps)
         if mean > self.best_mean:
             self.best_mean, self.best_timestep = mean, int(self.num_timesteps)
-            self.model.save(self.save_path)
+            # The run's TensorBoard folder is a temporary one: a saved path to it would send a later
+            # learn() on the loaded model (adapt, a user's fine-tuning) into a dead temp folder.
+            self.model.save(self.save_path, exclude=["tensorboard_log"])
 
     def _on_training_start(self) -> None:
         self._evaluate()
