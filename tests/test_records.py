@@ -99,3 +99,23 @@ def test_an_artifact_may_be_absent_but_not_different(tmp_path: Path) -> None:
 def test_a_file_cannot_be_both_required_and_an_artifact() -> None:
     with pytest.raises(ValueError, match="both as files and as artifacts"):
         make_record("demo", "r1", {}, {}, {"a": b"1"}, {}, {}, {"a": b"1"})
+
+
+def test_records_name_the_commit_of_the_checkout_that_made_them(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+    import sys
+
+    from sb3_paramact.experiments.common.machine import library_versions, source_commit
+
+    repo = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not run from a git checkout")
+    assert source_commit().removesuffix("+dirty") == head.stdout.strip()
+    assert library_versions()["sb3-paramact-commit"] == source_commit()
+    # The same package outside any checkout (as from a wheel) says so instead of naming a commit.
+    shutil.copytree(repo / "sb3_paramact", tmp_path / "sb3_paramact")
+    code = "from sb3_paramact.experiments.common.machine import source_commit; print(source_commit())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "not a git checkout"

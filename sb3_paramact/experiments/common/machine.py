@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 from importlib import metadata
 from typing import Any
 
@@ -31,7 +32,32 @@ def library_versions() -> dict[str, str]:
     from sb3_paramact.layers import ParamTanh  # here, as torch in machine_info: importing this module stays light
 
     versions["head-layout"] = str(ParamTanh._version)
+    versions["sb3-paramact-commit"] = source_commit()
     return versions
+
+
+def source_commit() -> str:
+    """The git commit of the checkout this package is imported from (``+dirty`` with uncommitted changes),
+    or ``"not a git checkout"`` for an installed wheel."""
+    folder = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the package
+    try:
+        head = subprocess.run(
+            ["git", "-C", folder, "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, timeout=10
+        )
+        if head.returncode != 0:
+            return "not a git checkout"
+        top, commit = head.stdout.split()
+        if os.path.realpath(top) != os.path.realpath(os.path.dirname(folder)):
+            return "not a git checkout"
+        dirty = subprocess.run(
+            ["git", "-C", top, "status", "--porcelain", "--untracked-files=no", "--", "sb3_paramact", "hyperparams"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return "not a git checkout"
+    return commit + ("+dirty" if dirty else "")
 
 
 def cpu_model() -> str:
