@@ -334,3 +334,44 @@ def test_the_report_names_the_release_layout_and_processor_of_its_records() -> N
         "sb3-paramact 0.1.0 (head layout 1) on CPU X [AVX2]: 1 runs; "
         "sb3-paramact 0.2.0 (head layout 2) on CPU X [AVX2]: 2 runs"
     )
+
+
+def test_the_paper_s_training_regime_cuts_training_episodes_as_a_time_limit(tmp_path: Path) -> None:
+    """Training episodes end at --train-episode-steps with a truncation (bootstrapped, not terminal); the
+    evaluation and test episodes keep their own cap."""
+    from sb3_paramact.experiments.compare.worker import training_env
+    from sb3_paramact.registry import build_model
+
+    options = "--preset quick --seeds 0, --n-timesteps 130 --train-episode-steps 30 --max-steps 50 --variants param"
+    settings = ["--set", "learning_starts=40", "--set", "policy_kwargs={net_arch: [8]}"]
+    args = build_parser().parse_args([*options.split(), *settings])
+    _, [spec] = grid_from_args(args)
+    assert spec.train_episode_steps == 30 and spec.max_steps == 50
+    model = build_model(spec.algo, training_env(spec), spec.settings, seed=0)
+    model.learn(130)
+    lengths = [info["l"] for info in model.ep_info_buffer]
+    assert lengths == [30, 30, 30, 30]  # Pendulum's own limit is 200
+    buffer = model.replay_buffer
+    cut = np.arange(buffer.pos)[buffer.timeouts[: buffer.pos, 0] > 0]
+    assert list(cut) == [29, 59, 89, 119]
+    # SB3 samples done * (1 - timeout) as the terminal flag: a truncation is not a terminal state.
+    assert not (buffer.dones * (1 - buffer.timeouts))[: buffer.pos].any()
+    assert buffer.sample(buffer.pos).dones.sum() == 0
+    # The test protocol is unchanged: an episode runs to --max-steps, past the training cut.
+    from sb3_paramact.evaluation import evaluate_episodes
+
+    [result] = evaluate_episodes(model, spec.env_id, [0], max_steps=spec.max_steps)
+    assert result.length == 50
+
+
+def test_runs_made_before_the_training_regime_option_keep_their_ids() -> None:
+    args = build_parser().parse_args(["--preset", "quick", "--seeds", "0,", "--variants", "param"])
+    _, [spec] = grid_from_args(args)
+    assert "train_episode_steps" not in spec.to_dict()
+    cut = RunSpec(**{**spec.to_dict(), "train_episode_steps": 200})
+    assert cut.to_dict()["train_episode_steps"] == 200 and cut.run_id != spec.run_id
+    committed = Path(__file__).resolve().parents[1] / "results" / "paper-lite" / "records"
+    if committed.is_dir():  # every committed record's config still hashes to its own run id
+        for path in sorted(committed.glob("*.json"))[:4]:
+            record = json.loads(path.read_text())
+            assert RunSpec(**record["config"]).run_id == record["run_id"]

@@ -19,6 +19,8 @@ class Preset:
     :param n_timesteps: Training budget; None takes the registry's budget of each env
     :param eval_episodes: Episodes per evaluation during training (compare) or adaptation (adapt)
     :param max_steps: Cap on each evaluation and test episode; None: the env's time limit
+    :param train_episode_steps: Cap on each *training* episode, a time limit (SB3 bootstraps through the
+        cut, it is not a terminal state); None: the env's own limit. The paper trains with 200-step episodes.
     :param overrides: Registry settings replaced for every env (e.g. a smaller network)
     :param env_overrides: Env id -> registry settings replaced for that env only (over ``overrides``),
         e.g. a per-task budget ``{"n_timesteps": 200_000}``
@@ -43,6 +45,7 @@ class Preset:
     n_timesteps: int | None = None
     eval_episodes: int = 5
     max_steps: int | None = 500
+    train_episode_steps: int | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     env_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     trials: int = 20

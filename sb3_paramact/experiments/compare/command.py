@@ -44,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--trials", type=positive_int("--trials"), help="test trials per best model")
     parser.add_argument("--episodes", type=positive_int("--episodes"), help="episodes per test trial")
     parser.add_argument("--eval-freq", type=positive_int("--eval-freq"), help="steps between checkpoint evaluations")
+    parser.add_argument(
+        "--train-episode-steps",
+        type=positive_int("--train-episode-steps"),
+        help="cut every training episode at this many steps, as a time limit (the paper: 200); test episodes "
+        "keep --max-steps (default: the preset's, else the env's own limit)",
+    )
     parser.add_argument("--bootstrap-reps", type=positive_int("--bootstrap-reps"), default=2000)
     parser.add_argument(
         "--report-only", action="store_true", help="rewrite the report from the finished records; train nothing"
@@ -67,6 +73,7 @@ PRESET_OPTIONS: tuple[str, ...] = (
     "max_steps",
     "eval_freq",
     "eval_episodes",
+    "train_episode_steps",
 )
 
 
@@ -90,6 +97,11 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
         "envs": ", ".join(preset.envs),
         "seeds per variant": len(preset.seeds),
         "test protocol": f"{preset.trials} trials x {preset.episodes} episodes, at most {preset.max_steps} steps",
+        **(
+            {"training episodes": f"cut at {preset.train_episode_steps} steps (a time limit)"}
+            if preset.train_episode_steps
+            else {}
+        ),
         "overrides of the registry": {**preset.overrides, **dict(args.overrides)},
         **{
             f"overrides for {env}": preset.overrides_for(env, dict(args.overrides))

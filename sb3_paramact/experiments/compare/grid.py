@@ -44,6 +44,7 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
                         trials=preset.trials,
                         episodes=preset.episodes,
                         max_steps=int(preset.max_steps or 500),
+                        train_episode_steps=preset.train_episode_steps,
                     )
                 )
     return specs

@@ -33,6 +33,17 @@ PRESETS: dict[str, Preset] = {
         "seeds x 2 variants, net_arch=[64, 64], 2e5 and 8e5 steps (the paper's test protocol); measured "
         "about 1000 s per LunarLander run and 3800 s per BipedalWalker run on a free core: about 13 core-hours",
     ),
+    "paper-lite-regime": Preset(
+        envs=("LunarLanderContinuous-v3",),
+        algo="ddpg",
+        seeds=(0, 1, 2, 3, 4),
+        eval_episodes=10,
+        n_timesteps=200_000,
+        train_episode_steps=200,
+        overrides={"policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"betas": [0.9, 0.999]}}},
+        description="paper-lite's LunarLander in the paper's training regime: training episodes cut at 200 steps "
+        "(a time limit, not a terminal state), test episodes unchanged (500 steps); DDPG, net_arch=[64, 64], 2e5 steps",
+    ),
     "paper": Preset(
         envs=PAPER_ENVS,
         algo="ddpg",

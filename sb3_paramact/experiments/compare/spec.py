@@ -44,6 +44,8 @@ class RunSpec:
     :param trials: Test trials of the best checkpoint
     :param episodes: Episodes per test trial
     :param max_steps: Cap on every evaluation and test episode's length
+    :param train_episode_steps: Cap on every training episode's length (a time limit), or None for the env's
+        own; unset, it is left out of :meth:`to_dict`, so the runs made before it existed keep their ids
     """
 
     env_id: str
@@ -57,9 +59,13 @@ class RunSpec:
     trials: int
     episodes: int
     max_steps: int
+    train_episode_steps: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        data = asdict(self)
+        if data["train_episode_steps"] is None:
+            del data["train_episode_steps"]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunSpec:

@@ -128,6 +128,18 @@ def trace_episode(model: BaseAlgorithm, spec: RunSpec) -> dict[str, np.ndarray]:
     return trace
 
 
+def training_env(spec: RunSpec) -> Any:
+    """The env id to train on, or with ``spec.train_episode_steps`` set, the env with training episodes cut at
+    that length by a ``TimeLimit`` (a truncation, which SB3's replay buffer does not treat as terminal)."""
+    if spec.train_episode_steps is None:
+        return spec.env_id
+    import gymnasium as gym
+    from gymnasium.wrappers import TimeLimit
+
+    env = gym.make(spec.env_id, **(spec.settings.get("env_kwargs") or {}))
+    return TimeLimit(env, max_episode_steps=spec.train_episode_steps)
+
+
 def _read_tree(root: Path, prefix: str) -> dict[str, bytes]:
     return {
         f"{prefix}/{path.relative_to(root).as_posix()}": path.read_bytes()
@@ -174,7 +186,7 @@ def finished_line(output: RunOutput) -> str:
 def _execute(spec: RunSpec, work: Path, reporter: StepReporter, command: str | None) -> RunOutput:
     start = time.time()
     run_id = spec.run_id
-    model = build_model(spec.algo, spec.env_id, spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
+    model = build_model(spec.algo, training_env(spec), spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
     best_path = work / "best_model.zip"
     checkpoint = BestCheckpointCallback(spec, best_path)
     steps = StepReportCallback(reporter, spec.n_timesteps)
