@@ -227,11 +227,14 @@ def _is_number(value: Any) -> bool:
 
 
 def _check_int(settings: dict[str, Any], key: str, minimum: int, *extra: int) -> None:
+    """Check ``settings[key]`` and make it an ``int``; a whole float such as ``1e6`` (as users write it) counts."""
     if key in settings:
         value = settings[key]
-        if not _is_int(value) or (value < minimum and value not in extra):
+        whole = _is_int(value) or (_is_number(value) and math.isfinite(value) and float(value).is_integer())
+        if not whole or (value < minimum and value not in extra):
             allowed = f"an int >= {minimum}" + "".join(f" or {v}" for v in extra)
             raise ValueError(f"{key} must be {allowed}, got {value!r}")
+        settings[key] = int(value)
 
 
 def _check_fraction(settings: dict[str, Any], key: str) -> None:

@@ -164,7 +164,7 @@ def test_unknown_algo_env_variant(args: tuple[str, ...], message: str) -> None:
         ("td3", {"action_noise": None}, r"use noise_type and noise_std"),
         ("td3", {"gamma": 1.5}, r"gamma must be a number in \(0, 1\], got 1.5"),
         ("td3", {"tau": 0}, r"tau must be a number in \(0, 1\]"),
-        ("td3", {"buffer_size": 1e6}, r"buffer_size must be an int >= 1, got 1000000.0"),
+        ("td3", {"buffer_size": 2.5}, r"buffer_size must be an int >= 1, got 2.5"),
         ("td3", {"learning_starts": -1}, r"learning_starts must be an int >= 0"),
         ("td3", {"gradient_steps": 0}, r"gradient_steps must be an int >= 1 or -1"),
         ("td3", {"learning_rate": -1e-3}, r"learning_rate must be a positive number"),

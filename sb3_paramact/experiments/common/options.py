@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -60,14 +61,40 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return tuple(range(values[0]))
 
 
+class SettingLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, but reading scientific notation as YAML 1.2 does: ``1e-3`` and ``1.0e3`` are floats.
+
+    YAML 1.1 (PyYAML's default) wants a dot and a signed exponent (``1.0e-3``) and reads ``1e-3`` as a string.
+    """
+
+
+SettingLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def load_setting_value(text: str) -> Any:
+    """A user's YAML value read with :class:`SettingLoader` (``1e-3`` is a float).
+
+    :param text: The YAML text, e.g. ``1e-3`` or ``{k_range: [0.1, 1e4]}``
+    :raises yaml.YAMLError: if it is not valid YAML
+    """
+    return yaml.load(text, Loader=SettingLoader)  # a SafeLoader: builds plain values only
+
+
 def parse_setting(text: str) -> tuple[str, Any]:
-    """``--set KEY=VALUE`` with VALUE in YAML, e.g. ``learning_starts=500`` or ``policy_kwargs={net_arch: [64]}``."""
+    """``--set KEY=VALUE`` with VALUE in YAML, e.g. ``learning_starts=500`` or ``policy_kwargs={net_arch: [64]}``.
+
+    Scientific notation is a number, as in YAML 1.2 (``learning_rate=1e-3``).
+    """
     key, sep, value = text.partition("=")
     key = key.strip()
     if not sep or not key:
         raise argparse.ArgumentTypeError(f"--set takes KEY=VALUE (VALUE in YAML), got {text!r}")
     try:
-        return key, yaml.safe_load(value)
+        return key, load_setting_value(value)
     except yaml.YAMLError as error:
         problem = getattr(error, "problem", None) or type(error).__name__
         raise argparse.ArgumentTypeError(f"--set {key}: {value!r} is not valid YAML ({problem})") from None
