@@ -2,26 +2,61 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from sb3_paramact.experiments.adapt import command as adapt_command
+from sb3_paramact.experiments.adapt.command import build_parser as adapt_parser
+from sb3_paramact.experiments.adapt.command import main as adapt_main
+from sb3_paramact.experiments.adapt.config import resolve_config
+from sb3_paramact.experiments.common import backends
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
+from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.experiments.compare.spec import RunSpec
 
 #: A grid that check_buildable builds in a moment; nothing here trains.
-SMALL = [
-    "--seeds", "1", "--n-timesteps", "300", "--set", "learning_starts=100", "--set", "policy_kwargs={net_arch: [8]}",
-]  # fmt: skip
+SMALL = ["--seeds", "1", "--set", "learning_starts=100", "--set", "policy_kwargs={net_arch: [8]}"]
+ADAPT = ["--preset", "quick", "--gain", "0.5"]
 
 
 def compare_grid(*options: str) -> list[RunSpec]:
     return grid_from_args(build_parser().parse_args([*SMALL, *options]))[1]
 
 
+def adapt_config(*options: str) -> dict[str, Any]:
+    args = adapt_parser().parse_args([*ADAPT, *options])
+    args.overrides = [*args.overrides, *args.hyperparams]
+    return resolve_config(args)
+
+
+def _no_training(*args: Any, **kwargs: Any) -> Any:
+    raise AssertionError("the command started training instead of refusing its input")
+
+
+@pytest.fixture(autouse=True)
+def never_train(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A command that should refuse its input fails this test at once if it starts its runs instead."""
+    monkeypatch.setattr(backends, "run_tasks", _no_training)
+    monkeypatch.setattr(adapt_command, "run_tasks", _no_training)
+
+
+def refused(main: Callable[[list[str]], int], argv: list[str], tmp_path: Path, capsys: Any) -> str:
+    """The one-line error of a command refused with exit code 2, having created nothing."""
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, "--out", str(tmp_path / "never")])
+    assert exit_info.value.code == 2
+    assert not (tmp_path / "never").exists()
+    err: str = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err.strip().splitlines()[-1]
+
+
 def test_scientific_notation_is_a_number() -> None:
     specs = compare_grid(
-        "--variants", "param",
+        "--variants", "param", "--n-timesteps", "300",
         "--set", "learning_rate=1e-3",
         "--set", "buffer_size=1e6",
         "--set", "policy_kwargs={net_arch: [8], k_range: [0.1, 1e4]}",
@@ -30,3 +65,29 @@ def test_scientific_notation_is_a_number() -> None:
     assert settings["learning_rate"] == pytest.approx(1e-3)
     assert settings["buffer_size"] == 1_000_000 and isinstance(settings["buffer_size"], int)
     assert settings["policy_kwargs"]["k_range"] == [0.1, 1e4]
+
+
+def test_set_n_timesteps_is_the_budget_as_in_rl_zoo3() -> None:
+    # The quick presets have budgets of their own (compare 20000, adapt 300): --set replaces them.
+    assert {(spec.n_timesteps, spec.settings["n_timesteps"]) for spec in compare_grid("--set", "n_timesteps=500")} == {
+        (500, 500)
+    }
+    assert {spec.n_timesteps for spec in compare_grid("--set", "n_timesteps=5e2", "--n-timesteps", "500")} == {500}
+    config = adapt_config("--set", "n_timesteps=400")
+    assert {settings["n_timesteps"] for settings in config["settings"].values()} == {400}
+
+
+@pytest.mark.parametrize("value", ["0", "-5", "abc", "2.5"])
+@pytest.mark.parametrize("command", [compare_main, adapt_main], ids=["compare", "adapt"])
+def test_bad_set_n_timesteps_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: Callable[[list[str]], int], value: str
+) -> None:
+    argv = [*(SMALL if command is compare_main else ADAPT), "--set", f"n_timesteps={value}"]
+    assert "--set n_timesteps" in refused(command, argv, tmp_path, capsys)
+
+
+def test_set_n_timesteps_contradicting_the_option_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = refused(compare_main, [*SMALL, "--n-timesteps", "300", "--set", "n_timesteps=500"], tmp_path, capsys)
+    assert "--set n_timesteps=500 and --n-timesteps 300 disagree" in line

@@ -11,7 +11,7 @@ import gymnasium as gym
 
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
-from sb3_paramact.experiments.common.presets import Preset
+from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
@@ -185,7 +185,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
 
     :raises ValueError: naming the bad option and the valid choices
     """
-    preset = _preset(args)
+    preset, set_overrides = take_budget(_preset(args), dict(args.overrides), args.n_timesteps)
     algo, env_id = preset.algo, args.env
     registered = known_envs(algo)
     if args.model and args.models_from:
@@ -207,7 +207,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
-    overrides = {**preset.overrides, **dict(args.overrides)}
+    overrides = {**preset.overrides, **set_overrides}
     if preset.n_timesteps is not None:
         overrides["n_timesteps"] = preset.n_timesteps
     settings: dict[str, dict[str, Any]] = {}

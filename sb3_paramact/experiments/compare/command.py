@@ -20,7 +20,7 @@ from sb3_paramact.experiments.common.options import (
     parse_variants,
     positive_int,
 )
-from sb3_paramact.experiments.common.presets import Preset
+from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
@@ -77,9 +77,9 @@ def preset_from_args(args: argparse.Namespace) -> Preset:
 
 def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     """The preset with the command line's changes, and its runs; raises ValueError on bad input."""
-    preset = preset_from_args(args)
+    preset, overrides = take_budget(preset_from_args(args), dict(args.overrides), args.n_timesteps)
     variants = parse_variants(args.variants, list(VARIANTS)) if args.variants else DEFAULT_VARIANTS
-    return preset, build_grid(preset, variants, dict(args.overrides))
+    return preset, build_grid(preset, variants, overrides)
 
 
 def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: float) -> dict[str, Any]:
