@@ -12,6 +12,7 @@ import copy
 import importlib
 import inspect
 import math
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,16 @@ ZOO_ONLY_KEYS: frozenset[str] = frozenset(
         "env_kwargs",
         "monitor_kwargs",
     }
+)
+#: rl-zoo3 keys that wrap or vectorise the environment (rl-zoo3's ExperimentManager applies them). build_model
+#: does not, so the experiment commands refuse them unless they are off (see :func:`refuse_unapplied`).
+ENV_WRAPPING_KEYS: tuple[str, ...] = (
+    "n_envs",
+    "normalize",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "monitor_kwargs",
 )
 # rl-zoo3 keys that build_model turns into the model's ``action_noise``.
 NOISE_KEYS: frozenset[str] = frozenset({"noise_type", "noise_std"})
@@ -159,6 +170,33 @@ def _check_keys(algo: str, keys: list[str], what: str) -> None:
         caps_keys = algo not in CAPS_ALGOS and any(key.startswith("caps_") for key in unknown)
         hint = f" (CAPS settings need algo 'caps_{algo}')" if caps_keys else ""
         raise ValueError(f"unknown {what}(s) {unknown} for {algo}{hint}; allowed: {sorted(allowed)}")
+
+
+def _is_off(key: str, value: Any) -> bool:
+    """Whether an :data:`ENV_WRAPPING_KEYS` value asks for nothing: one env, or a value rl-zoo3 reads as false."""
+    if key == "n_envs":
+        return _is_int(value) and value == 1
+    return value is None or value is False or (isinstance(value, dict) and not value)
+
+
+def refuse_unapplied(settings: dict[str, Any], source: str, applied: Collection[str] = ()) -> None:
+    """Refuse every :data:`ENV_WRAPPING_KEYS` entry of ``settings`` that is on but not in ``applied``.
+
+    A run of such settings would train without the wrapper while its record claims it.
+
+    :param settings: rl-zoo3-style settings (an override or a registry entry)
+    :param source: Where they come from, for the message (e.g. ``"--set"``)
+    :param applied: The wrapping keys the caller does apply
+    :raises ValueError: naming the first key and what to do instead
+    """
+    for key in ENV_WRAPPING_KEYS:
+        if key in settings and key not in applied and not _is_off(key, settings[key]):
+            off = "1" if key == "n_envs" else "false" if key == "normalize" else "null"
+            raise ValueError(
+                f"{source} {key}={settings[key]!r} is an rl-zoo3 setting that this command does not apply (its runs "
+                f"train on one unwrapped env, and a record must not claim it); remove it or set it to {off}, or "
+                "train with rl-zoo3 (sb3-paramact zoo train) to use it"
+            )
 
 
 def parse_policy_kwargs(text: str) -> dict[str, Any]:

@@ -7,12 +7,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_paramact import registry
 from sb3_paramact.experiments.adapt import command as adapt_command
+from sb3_paramact.experiments.adapt.cells import PretrainTask, execute_pretrain
 from sb3_paramact.experiments.adapt.command import build_parser as adapt_parser
 from sb3_paramact.experiments.adapt.command import main as adapt_main
 from sb3_paramact.experiments.adapt.config import resolve_config
 from sb3_paramact.experiments.common import backends
+from sb3_paramact.experiments.common.progress import StepReporter
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
 from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.experiments.compare.spec import RunSpec
@@ -91,3 +95,64 @@ def test_set_n_timesteps_contradicting_the_option_is_refused(
 ) -> None:
     line = refused(compare_main, [*SMALL, "--n-timesteps", "300", "--set", "n_timesteps=500"], tmp_path, capsys)
     assert "--set n_timesteps=500 and --n-timesteps 300 disagree" in line
+
+
+class CountingCallback(BaseCallback):
+    """Counts the steps it sees, for checking that a ``callback`` setting is applied."""
+
+    steps = 0
+
+    def _on_step(self) -> bool:
+        CountingCallback.steps += 1
+        return True
+
+
+WRAPPING = [
+    "normalize=true",
+    "normalize=maybe",
+    "n_envs=4",
+    "frame_stack=4",
+    "env_wrapper=gymnasium.wrappers.TimeAwareObservation",
+    "vec_env_wrapper=stable_baselines3.common.vec_env.VecMonitor",
+    "monitor_kwargs={info_keywords: [is_success]}",
+]
+
+
+@pytest.mark.parametrize("setting", WRAPPING)
+def test_wrapping_settings_the_runs_do_not_apply_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], setting: str
+) -> None:
+    key = setting.split("=")[0]
+    line = refused(compare_main, [*SMALL, "--set", setting], tmp_path, capsys)
+    assert f"--set {key}=" in line and "does not apply" in line
+    if key != "n_envs":  # adapt pre-trains on n_envs envs
+        line = refused(adapt_main, [*ADAPT, "--set", setting], tmp_path, capsys)
+        assert f"--set {key}=" in line and "does not apply" in line
+
+
+def test_wrapping_settings_that_are_off_are_accepted() -> None:
+    specs = compare_grid("--set", "n_envs=1", "--set", "normalize=false", "--set", "frame_stack=null")
+    assert specs[0].settings["normalize"] is False
+    assert adapt_config("--set", "n_envs=2")["settings"]["param"]["n_envs"] == 2
+
+
+def test_a_registry_entry_with_a_wrapper_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    read = registry._read_registry
+
+    def with_normalize(algo: str) -> dict[str, dict[str, Any]]:
+        return {env: {**entry, "normalize": True} for env, entry in read(algo).items()}
+
+    monkeypatch.setattr(registry, "_read_registry", with_normalize)
+    with pytest.raises(ValueError, match=r"the ddpg settings of Pendulum-v1 .* normalize=True .* does not apply"):
+        compare_grid()
+    with pytest.raises(ValueError, match=r"normalize=True .* does not apply"):
+        adapt_config()
+
+
+def test_adapt_applies_the_callback_setting_in_pre_training() -> None:
+    config = adapt_config("--set", f"callback={__name__}.CountingCallback", "--variants", "param")
+    CountingCallback.steps = 0
+    task = PretrainTask(config, "param", config["seeds"][0])
+    output = execute_pretrain(task, StepReporter(None, task.run_id))
+    assert output.record is not None
+    assert CountingCallback.steps == config["settings"]["param"]["n_timesteps"]

@@ -18,6 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -27,7 +28,7 @@ from sb3_paramact.experiments.common.machine import library_versions, machine_in
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import RunStore, make_record
 from sb3_paramact.finetune import freeze_trunk, trainable_parameter_counts, trunk_parameters
-from sb3_paramact.registry import ALGO_CLASSES, build_model, make_action_noise
+from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model, make_action_noise
 from sb3_paramact.wrappers import ActuatorResponseWrapper
 
 #: The fine-tuning arms; ``no_adaptation`` comes from the ``baseline`` cell.
@@ -125,7 +126,8 @@ def execute_pretrain(task: PretrainTask, reporter: StepReporter) -> RunOutput:
     env = DummyVecEnv([lambda: _env(config, changed=False) for _ in range(int(settings.get("n_envs", 1)))])
     model = build_model(config["algo"], env, settings, seed=task.seed)
     start = time.perf_counter()
-    model.learn(settings["n_timesteps"], callback=StepReportCallback(reporter, task.total_steps))
+    callbacks = CallbackList([*build_callbacks(settings), StepReportCallback(reporter, task.total_steps)])
+    model.learn(settings["n_timesteps"], callback=callbacks)
     seconds = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as tmp:
         model.save(Path(tmp) / "model.zip")

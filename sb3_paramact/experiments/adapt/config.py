@@ -15,9 +15,11 @@ from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
-from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams
+from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams, refuse_unapplied
 from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
 
+#: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
+APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
 #: The actuator-change options, as ``ActuatorResponseWrapper`` arguments.
 RESPONSE_OPTIONS: tuple[str, ...] = ("gain", "bias", "deadzone", "saturation", "time_constant")
 
@@ -211,9 +213,13 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     if preset.n_timesteps is not None:
         overrides["n_timesteps"] = preset.n_timesteps
     settings: dict[str, dict[str, Any]] = {}
+    refuse_unapplied(set_overrides, "--set", APPLIED_WRAPPING_KEYS)
     if env_id in registered:
         for variant in variants:
             settings[variant] = load_hyperparams(algo, env_id, variant, overrides)
+            refuse_unapplied(
+                settings[variant], f"the {algo} settings of {env_id} (registry and preset):", APPLIED_WRAPPING_KEYS
+            )
             if variant not in models and variant not in grid:
                 check_buildable(algo, env_id, settings[variant])
     elif dict(args.overrides) or args.n_timesteps:

@@ -7,7 +7,7 @@ from typing import Any
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import RunSpec
-from sb3_paramact.registry import check_buildable, known_envs
+from sb3_paramact.registry import check_buildable, known_envs, refuse_unapplied
 
 
 def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
@@ -22,11 +22,13 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
     if unknown:
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
     specs = []
+    refuse_unapplied(overrides, "--set")
     for env_id in preset.envs:
         merged = preset.overrides_for(env_id, overrides)
         for variant in variants:
             algo = VARIANTS[variant].algo(preset.algo)
             settings = VARIANTS[variant].settings(preset.algo, env_id, merged, preset.n_timesteps)
+            refuse_unapplied(settings, f"the {algo} settings of {env_id} (registry and preset):")
             n_timesteps = int(settings["n_timesteps"])
             check_buildable(algo, env_id, settings)
             eval_freq = preset.eval_freq or max(1, n_timesteps // 20)
