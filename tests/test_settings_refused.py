@@ -156,3 +156,8 @@ def test_adapt_applies_the_callback_setting_in_pre_training() -> None:
     output = execute_pretrain(task, StepReporter(None, task.run_id))
     assert output.record is not None
     assert CountingCallback.steps == config["settings"]["param"]["n_timesteps"]
+
+
+def test_repeated_envs_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    line = refused(compare_main, [*SMALL, "--envs", "Pendulum-v1", "Pendulum-v1"], tmp_path, capsys)
+    assert "--envs must be distinct" in line and "Pendulum-v1" in line

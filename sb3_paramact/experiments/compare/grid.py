@@ -18,6 +18,9 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
 
     :raises ValueError: naming the bad env, setting or value
     """
+    repeated = sorted({env for env in preset.envs if preset.envs.count(env) > 1})
+    if repeated:
+        raise ValueError(f"--envs must be distinct (each env is one set of runs), got {repeated} more than once")
     unknown = [env for env in preset.envs if env not in known_envs(preset.algo)]
     if unknown:
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
