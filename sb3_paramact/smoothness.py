@@ -9,6 +9,9 @@ import math
 
 import numpy as np
 
+#: The fewest steps an episode needs for both measures: they compare consecutive actions.
+MIN_STEPS = 2
+
 
 def _as_episode(actions: np.ndarray, min_steps: int) -> np.ndarray:
     """Return ``actions`` as a float ``(T, n_dims)`` array, checking its shape and values."""
@@ -49,7 +52,7 @@ def caps_smoothness(actions: np.ndarray, fs: float = 1.0) -> float:
         raise TypeError(f"fs must be a positive number, got {fs!r}")
     if not (math.isfinite(fs) and fs > 0):
         raise ValueError(f"fs must be a positive finite number, got {fs!r}")
-    array = _as_episode(actions, min_steps=2)
+    array = _as_episode(actions, min_steps=MIN_STEPS)
     n_steps = array.shape[0]
     n_bins = n_steps // 2
     amplitudes = 2.0 / n_steps * np.abs(np.fft.fft(array, axis=0)[:n_bins])
@@ -65,5 +68,5 @@ def mean_abs_delta(actions: np.ndarray) -> float:
     :return: The mean absolute step-to-step change
     :raises ValueError: for a bad shape, fewer than two steps, or non-finite actions
     """
-    array = _as_episode(actions, min_steps=2)
+    array = _as_episode(actions, min_steps=MIN_STEPS)
     return float(np.mean(np.abs(np.diff(array, axis=0))))

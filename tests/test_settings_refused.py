@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -20,6 +21,7 @@ from sb3_paramact.experiments.common.progress import StepReporter
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
 from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.smoothness import MIN_STEPS, caps_smoothness, mean_abs_delta
 
 #: A grid that check_buildable builds in a moment; nothing here trains.
 SMALL = ["--seeds", "1", "--set", "learning_starts=100", "--set", "policy_kwargs={net_arch: [8]}"]
@@ -161,3 +163,14 @@ def test_adapt_applies_the_callback_setting_in_pre_training() -> None:
 def test_repeated_envs_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     line = refused(compare_main, [*SMALL, "--envs", "Pendulum-v1", "Pendulum-v1"], tmp_path, capsys)
     assert "--envs must be distinct" in line and "Pendulum-v1" in line
+
+
+def test_max_steps_below_what_the_smoothness_measure_needs_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = refused(compare_main, [*SMALL, "--max-steps", str(MIN_STEPS - 1)], tmp_path, capsys)
+    assert f"--max-steps must be at least {MIN_STEPS}" in line
+    with pytest.raises(ValueError, match="at least"):
+        caps_smoothness(np.zeros(MIN_STEPS - 1))
+    assert caps_smoothness(np.zeros(MIN_STEPS)) == 0.0 and mean_abs_delta(np.zeros(MIN_STEPS)) == 0.0
+    assert compare_grid("--max-steps", str(MIN_STEPS))[0].max_steps == MIN_STEPS

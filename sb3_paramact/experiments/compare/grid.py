@@ -8,6 +8,7 @@ from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.registry import check_buildable, known_envs, refuse_unapplied
+from sb3_paramact.smoothness import MIN_STEPS
 
 
 def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
@@ -18,6 +19,11 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
 
     :raises ValueError: naming the bad env, setting or value
     """
+    if preset.max_steps is not None and preset.max_steps < MIN_STEPS:
+        raise ValueError(
+            f"--max-steps must be at least {MIN_STEPS}: the smoothness of a test episode compares consecutive "
+            f"actions; got {preset.max_steps}"
+        )
     repeated = sorted({env for env in preset.envs if preset.envs.count(env) > 1})
     if repeated:
         raise ValueError(f"--envs must be distinct (each env is one set of runs), got {repeated} more than once")
