@@ -401,12 +401,30 @@ def _accepted_kwargs(policy_class: type) -> set[str] | None:
     return None
 
 
+def _check_net_arch(value: Any) -> None:
+    """SB3's off-policy ``net_arch``: None, a list of layer sizes, or ``{pi: [...], qf: [...]}``."""
+
+    def sizes(layers: Any) -> bool:
+        return isinstance(layers, (list, tuple)) and all(_is_int(size) and size >= 1 for size in layers)
+
+    if value is None or sizes(value):
+        return
+    if isinstance(value, dict) and set(value) == {"pi", "qf"} and all(sizes(v) for v in value.values()):
+        return
+    raise ValueError(
+        "policy_kwargs net_arch must be a list of layer sizes (ints >= 1) such as [64, 64], or a mapping "
+        f"{{pi: [sizes], qf: [sizes]}} for the actor and the critic, got {value!r}"
+    )
+
+
 def _check_policy_kwargs(algo: str, policy: Any, policy_kwargs: Any) -> dict[str, Any]:
     if isinstance(policy_kwargs, str):
         policy_kwargs = parse_policy_kwargs(policy_kwargs)
     if not isinstance(policy_kwargs, dict):
         raise TypeError(f"policy_kwargs must be a mapping or a zoo-style 'dict(...)' string, got {policy_kwargs!r}")
     policy_kwargs = {key: _class_name_to_class(key, value) for key, value in policy_kwargs.items()}
+    if "net_arch" in policy_kwargs:
+        _check_net_arch(policy_kwargs["net_arch"])
     policy_class = _policy_class(algo, policy)
     accepted = _accepted_kwargs(policy_class)
     unknown = sorted(key for key in policy_kwargs if accepted is not None and key not in accepted)
@@ -643,7 +661,7 @@ def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
         policy_class = _policy_class(algo, settings["policy"])
         try:
             policy_class(env.observation_space, env.action_space, lambda _: 1e-3, **settings["policy_kwargs"])
-        except (TypeError, ValueError, AssertionError) as error:
+        except (TypeError, ValueError, AssertionError, RuntimeError) as error:
             raise ValueError(
                 f"policy_kwargs={settings['policy_kwargs']!r} for {policy_class.__name__}: {error}"
             ) from None

@@ -174,3 +174,20 @@ def test_max_steps_below_what_the_smoothness_measure_needs_is_refused(
         caps_smoothness(np.zeros(MIN_STEPS - 1))
     assert caps_smoothness(np.zeros(MIN_STEPS)) == 0.0 and mean_abs_delta(np.zeros(MIN_STEPS)) == 0.0
     assert compare_grid("--max-steps", str(MIN_STEPS))[0].max_steps == MIN_STEPS
+
+
+@pytest.mark.parametrize(
+    "net_arch", ["[-1]", "[0]", "[8, -2]", "[a]", "[8.5]", "[true]", "8", "{pi: [8]}", "{pi: [8], qf: [-2]}"]
+)
+@pytest.mark.parametrize("command", [compare_main, adapt_main], ids=["compare", "adapt"])
+def test_bad_net_arch_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: Callable[[list[str]], int], net_arch: str
+) -> None:
+    argv = [*(SMALL if command is compare_main else ADAPT), "--set", f"policy_kwargs={{net_arch: {net_arch}}}"]
+    line = refused(command, argv, tmp_path, capsys)
+    assert "net_arch must be a list of layer sizes (ints >= 1)" in line
+
+
+def test_good_net_arch_forms_are_accepted() -> None:
+    for net_arch in ("[]", "[8, 8]", "{pi: [8], qf: [16]}"):
+        assert compare_grid("--set", f"policy_kwargs={{net_arch: {net_arch}}}")
