@@ -248,6 +248,11 @@ def test_report_only_trains_nothing_and_rebuilds_the_same_report(tmp_path: Path)
 def test_the_report_states_each_env_s_own_budget(tmp_path: Path) -> None:
     from sb3_paramact.experiments.compare.presets import PRESETS
 
+    # --report-only wants a folder that holds a record of the grid: an unfinished (damaged) one will do here.
+    (tmp_path / "records").mkdir()
+    for envs in ([], ["--envs", "Pendulum-v1"]):
+        spec = grid_from_args(build_parser().parse_args(["--preset", "paper-lite", *envs]))[1][0]
+        open_store(tmp_path).path(spec.run_id).write_text("{}")
     assert main(["--preset", "paper-lite", "--report-only", "--out", str(tmp_path)]) == 0
     header = (tmp_path / "report.md").read_text().split("\n\n")[1]
     for env, changes in PRESETS["paper-lite"].env_overrides.items():

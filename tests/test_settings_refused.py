@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -17,10 +18,12 @@ from sb3_paramact.experiments.adapt.command import build_parser as adapt_parser
 from sb3_paramact.experiments.adapt.command import main as adapt_main
 from sb3_paramact.experiments.adapt.config import resolve_config
 from sb3_paramact.experiments.common import backends
+from sb3_paramact.experiments.common.backends import run_tasks as real_run_tasks
 from sb3_paramact.experiments.common.progress import StepReporter
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
 from sb3_paramact.experiments.compare.command import main as compare_main
-from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.experiments.compare.worker import CompareTask, execute_task
 from sb3_paramact.smoothness import MIN_STEPS, caps_smoothness, mean_abs_delta
 
 #: A grid that check_buildable builds in a moment; nothing here trains.
@@ -191,3 +194,63 @@ def test_bad_net_arch_is_one_line(
 def test_good_net_arch_forms_are_accepted() -> None:
     for net_arch in ("[]", "[8, 8]", "{pi: [8], qf: [16]}"):
         assert compare_grid("--set", f"policy_kwargs={{net_arch: {net_arch}}}")
+
+
+@pytest.fixture(scope="module")
+def finished_grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """A folder with one finished tiny run, and the options that make its grid."""
+    options = [*SMALL, "--variants", "param", "--n-timesteps", "300", "--trials", "1", "--episodes", "1",
+               "--max-steps", "20", "--eval-freq", "150", "--eval-episodes", "1", "--bootstrap-reps", "20"]  # fmt: skip
+    out = tmp_path_factory.mktemp("grid") / "out"
+    specs = grid_from_args(build_parser().parse_args(options))[1]
+    result = real_run_tasks([CompareTask(s) for s in specs], execute_task, open_store(out), label="compare")
+    assert len(result.finished) == 1, result.failed
+    return out, options
+
+
+def _damage_trace(out: Path) -> str:
+    (trace,) = out.glob("runs/*/trace.npz")
+    trace.write_bytes(trace.read_bytes() + b"x")
+    return f"its file {trace} does not match its checksum"
+
+
+def _damage_model(out: Path) -> str:
+    (model,) = out.glob("runs/*/best_model.zip")
+    model.write_bytes(model.read_bytes() + b"x")
+    return f"its artifact {model} does not match its checksum"
+
+
+def _damage_record(out: Path) -> str:
+    (record,) = out.glob("records/*.json")
+    record.write_text(record.read_text().replace('"best_timestep": ', '"best_timestep": 1'))
+    return f"{record}: checksum mismatch (edited or partly written)"
+
+
+@pytest.mark.parametrize("damage", [_damage_trace, _damage_model, _damage_record], ids=["trace", "model", "record"])
+def test_report_only_names_the_file_and_the_reason(
+    finished_grid: tuple[Path, list[str]],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    damage: Callable[[Path], str],
+) -> None:
+    source, options = finished_grid
+    out = tmp_path / "out"
+    shutil.copytree(source, out)
+    reason = damage(out)
+    compare_main([*options, "--report-only", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert reason in err and "not in the report" in err, err
+
+
+@pytest.mark.parametrize("option", ["--report-dir", None])
+def test_report_only_on_a_folder_without_runs_is_refused(
+    finished_grid: tuple[Path, list[str]], tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str | None
+) -> None:
+    extra = [option, str(tmp_path / "reports")] if option else []
+    line = refused(compare_main, [*SMALL, "--report-only", *extra], tmp_path, capsys)
+    assert "--report-only" in line and "holds no runs" in line
+    assert not (tmp_path / "reports").exists()
+    source, options = finished_grid
+    with pytest.raises(SystemExit):
+        compare_main([*options, "--seeds", "9,", "--report-only", "--out", str(source)])
+    assert "holds 1 of other settings" in capsys.readouterr().err

@@ -25,7 +25,7 @@ from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.presets import PRESETS
-from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.experiments.compare.spec import RunSpec, open_store
 from sb3_paramact.registry import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
@@ -82,6 +82,23 @@ def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     return preset, build_grid(preset, variants, overrides)
 
 
+def check_has_runs(out: Path, specs: list[RunSpec]) -> None:
+    """For ``--report-only``: check that ``out`` holds a record of at least one run of the grid.
+
+    :raises ValueError: naming the folder, so that a mistyped ``--out`` creates nothing
+    """
+    store = open_store(out)
+    if any(store.path(spec.run_id).is_file() for spec in specs):
+        return
+    others = len(store.run_ids())
+    if not others:
+        raise ValueError(f"--report-only: --out {str(out)!r} holds no runs (no records/*.json); give a grid's folder")
+    raise ValueError(
+        f"--report-only: none of the {len(specs)} runs asked for has a record in --out {str(out)!r} (it holds "
+        f"{others} of other settings); give the options the grid ran with"
+    )
+
+
 def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: float) -> dict[str, Any]:
     return {
         "command": command,
@@ -106,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         preset, specs = grid_from_args(args)
+        if args.report_only:
+            check_has_runs(args.out or Path("results") / f"compare-{args.preset}", specs)
         out_dir = check_out_dir(args.out or Path("results") / f"compare-{args.preset}")
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
@@ -120,7 +139,6 @@ def main(argv: list[str] | None = None) -> int:
 
     from sb3_paramact.experiments.common.backends import run_tasks
     from sb3_paramact.experiments.compare.report import write_report
-    from sb3_paramact.experiments.compare.spec import open_store
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
 
     start = time.time()
@@ -128,8 +146,12 @@ def main(argv: list[str] | None = None) -> int:
     store = open_store(out_dir)
     failed: dict[str, str] = {}
     if args.report_only:
-        done = sum(store.is_done(spec.run_id) for spec in specs)
-        counts = f"report only: {done} of {len(specs)} runs finished"
+        damages = [store.verify(spec.run_id) for spec in specs]
+        for damage in damages:
+            if damage is not None:
+                what = f"not run yet (no {damage.path})" if damage.reason == "no record" else str(damage)
+                print(f"[compare] not in the report: {what}; rerun without --report-only to run it", file=sys.stderr)
+        counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
     else:
         result = run_tasks(
             [CompareTask(spec, command) for spec in specs],
