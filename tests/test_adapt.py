@@ -118,6 +118,47 @@ def test_given_model_infers_its_variant(
     ]
 
 
+def test_a_model_replaced_at_the_same_path_makes_its_cells_stale(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import torch as th
+    from stable_baselines3 import DDPG
+
+    from sb3_paramact.experiments.common.records import _canonical, sha256
+    from sb3_paramact.registry import build_model, load_hyperparams
+
+    model, out = tmp_path / "M.zip", tmp_path / "out"
+    settings = load_hyperparams("ddpg", "Pendulum-v1", "classic", {"policy_kwargs": {"net_arch": [8]}})
+    build_model("ddpg", "Pendulum-v1", settings, seed=0).save(model)  # untrained: only its content matters here
+    argv = ["--preset", "quick", "--gain", "0.5", "--model", str(model), "--workers", "1", "--out", str(out)]
+    assert main(argv) == 0
+    records = sorted((out / "records").glob("*.json"))
+    assert {json.loads(r.read_text())["model_sha256"] for r in records} == {sha256(model.read_bytes())}
+
+    other = DDPG.load(model, device="cpu")  # another model of the same variant, saved over the first
+    with th.no_grad():
+        next(other.actor.parameters()).add_(0.5)
+    other.save(model)
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert err.count("stale cell") == 3 and f"stale cell classic__seed1__full: its model {model} has changed" in err
+    assert {json.loads(r.read_text())["model_sha256"] for r in records} == {sha256(model.read_bytes())}
+    times = [r.stat().st_mtime_ns for r in records]
+    assert main(argv) == 0
+    assert "stale cell" not in capsys.readouterr().err and [r.stat().st_mtime_ns for r in records] == times
+
+    # A record from before model checksums is reused, and the command says so.
+    record = json.loads(records[0].read_text())
+    del record["model_sha256"]
+    record["checksum"] = sha256(_canonical(record))
+    records[0].write_text(json.dumps(record))
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "1 finished cells predate records that name their model by checksum" in err
+    assert [r.stat().st_mtime_ns for r in records[1:]] == times[1:] and "model_sha256" not in records[0].read_text()
+
+
 def test_adapting_writes_nothing_to_the_models_own_tensorboard_folder(
     quick_run: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path
 ) -> None:

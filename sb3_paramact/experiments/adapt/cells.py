@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import gymnasium as gym
 import numpy as np
@@ -26,7 +26,7 @@ from sb3_paramact.evaluation import evaluate_episodes
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
-from sb3_paramact.experiments.common.records import RunStore, make_record
+from sb3_paramact.experiments.common.records import Damage, RunStore, make_record, sha256
 from sb3_paramact.finetune import freeze_trunk, trainable_parameter_counts, trunk_parameters
 from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model, make_action_noise
 from sb3_paramact.wrappers import ActuatorResponseWrapper
@@ -84,6 +84,11 @@ class CellTask:
         return f"{self.variant}__seed{self.seed}__{self.arm}"
 
     @property
+    def model_sha256(self) -> str:
+        """The model's content, as the cell's record names it: another file at the same path is another input."""
+        return sha256(self.model)
+
+    @property
     def total_steps(self) -> int:
         return int(self.config["adapt_steps"]) if self.arm in FINE_TUNING_ARMS else 1
 
@@ -115,8 +120,44 @@ def _evaluate(config: dict[str, Any], model: Any, changed: bool) -> dict[str, An
 
 def _record(task: PretrainTask | CellTask, kind: str, result: dict[str, Any], files: dict[str, bytes]) -> RunOutput:
     keys = {"variant": task.variant, "seed": task.seed, "algo": task.config["algo"], "env": task.config["env"]}
+    if isinstance(task, CellTask):
+        keys["model_sha256"] = task.model_sha256
     record = make_record(kind, task.run_id, task.config, {**keys, **result}, files, library_versions(), machine_info())
     return RunOutput(task.run_id, record, files)
+
+
+def set_aside_stale_cells(cells: list[CellTask], store: RunStore, stream: TextIO) -> list[str]:
+    """Move aside each finished cell whose record names another model than the cell's, so that it is redone.
+
+    A record from before records named their model (no ``model_sha256``) is kept, and said so on ``stream``.
+
+    :param cells: The cells of this run, each with its model's bytes
+    :param store: The folder's records
+    :param stream: Where each decision is written
+    :return: The run ids set aside
+    """
+    stale, unchecked = [], []
+    for cell in cells:
+        if not store.is_done(cell.run_id):
+            continue
+        recorded = store.load(cell.run_id).get("model_sha256")
+        if recorded is None:
+            unchecked.append(cell.run_id)
+        elif recorded != cell.model_sha256:
+            reason = (
+                f"its model {cell.model_file} has changed since it ran "
+                f"(sha256 {recorded[:12]}, now {cell.model_sha256[:12]})"
+            )
+            moved = store.quarantine(Damage(store.path(cell.run_id), reason))
+            print(f"[adapt] stale cell {cell.run_id}: {reason}; record moved to {moved.name}, cell redone", file=stream)
+            stale.append(cell.run_id)
+    if unchecked:
+        print(
+            f"[adapt] {len(unchecked)} finished cells predate records that name their model by checksum: reused "
+            f"without checking their model (remove their records in {store.records_dir} to redo them)",
+            file=stream,
+        )
+    return stale
 
 
 def execute_pretrain(task: PretrainTask, reporter: StepReporter) -> RunOutput:

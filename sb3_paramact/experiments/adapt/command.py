@@ -38,6 +38,7 @@ from sb3_paramact.experiments.adapt.cells import (
     execute_pretrain,
     model_path,
     open_store,
+    set_aside_stale_cells,
 )
 from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
@@ -167,6 +168,7 @@ def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str
                 CellTask(config, variant, seed, arm, source.read_bytes(), str(source))
                 for arm in ("baseline", *FINE_TUNING_ARMS)
             ]
+    set_aside_stale_cells(cells, store, sys.stderr)
     result: GridResult = run_tasks(cells, execute_cell, store, **common)
     failed.update(result.failed)
     for run_id, trace in failed.items():
