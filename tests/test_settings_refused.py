@@ -254,3 +254,32 @@ def test_report_only_on_a_folder_without_runs_is_refused(
     with pytest.raises(SystemExit):
         compare_main([*options, "--seeds", "9,", "--report-only", "--out", str(source)])
     assert "holds 1 of other settings" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def saved_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An untrained ParamTanh DDPG model of Pendulum-v1, saved: adapt checks it and trains nothing here."""
+    path = tmp_path_factory.mktemp("model") / "model.zip"
+    settings = registry.load_hyperparams("ddpg", "Pendulum-v1", "param", {"policy_kwargs": {"net_arch": [8]}})
+    registry.build_model("ddpg", "Pendulum-v1", settings, seed=0).save(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("options", "named"),
+    [
+        (["--set", "learning_rate=1e-4"], "['learning_rate']"),
+        (["--set", "n_timesteps=500"], "['n_timesteps']"),
+        (["--n-timesteps", "500"], "['--n-timesteps']"),
+    ],
+)
+def test_adapt_refuses_pre_training_settings_for_a_given_model(
+    saved_model: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], options: list[str], named: str
+) -> None:
+    line = refused(adapt_main, [*ADAPT, "--model", str(saved_model), *options], tmp_path, capsys)
+    assert f"--model gives trained models, adapted as they were saved: {named} would not be used" in line
+
+
+def test_adapt_applies_the_noise_of_a_given_model_s_settings(saved_model: Path) -> None:
+    config = adapt_config("--model", str(saved_model), "--set", "noise_type=normal", "--set", "noise_std=0.3")
+    assert config["settings"]["param"]["noise_std"] == 0.3

@@ -20,6 +20,8 @@ from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
 
 #: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
 APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
+#: The settings that adapting a given model (``--model``, ``--models-from``) reads; the rest are the model's own.
+GIVEN_MODEL_KEYS: tuple[str, ...] = ("noise_type", "noise_std", "env_kwargs")
 #: The actuator-change options, as ``ActuatorResponseWrapper`` arguments.
 RESPONSE_OPTIONS: tuple[str, ...] = ("gain", "bias", "deadzone", "saturation", "time_constant")
 
@@ -182,6 +184,18 @@ def given_model(config: dict[str, Any], variant: str, seed: int) -> str | None:
     return grid.get(str(seed)) or config["models"].get(variant)
 
 
+def _refuse_pretraining_settings(args: argparse.Namespace, option: str) -> None:
+    """Refuse the ``--set`` keys and ``--n-timesteps`` that only pre-training reads, when ``option`` gives models."""
+    unused = sorted({key for key, _ in args.overrides} - set(GIVEN_MODEL_KEYS))
+    if args.n_timesteps is not None:
+        unused.insert(0, "--n-timesteps")
+    if unused:
+        raise ValueError(
+            f"{option} gives trained models, adapted as they were saved: {unused} would not be used (they set up "
+            f"pre-training); with {option} only --set {', '.join(GIVEN_MODEL_KEYS)} apply"
+        )
+
+
 def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     """Check every option and return the run's full configuration (JSON-able); nothing is trained here.
 
@@ -204,6 +218,8 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         grid = _grid_models(args.models_from, algo, probe) if args.models_from else {}
     finally:
         probe.close()
+    if models or grid:
+        _refuse_pretraining_settings(args, "--model" if models else "--models-from")
     if preset.eval_every > preset.adapt_steps:
         raise ValueError(f"--eval-every ({preset.eval_every}) must not exceed --adapt-steps ({preset.adapt_steps})")
     variants = _variants(args, set(models) | set(grid))
