@@ -12,6 +12,7 @@ import copy
 import importlib
 import inspect
 import math
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,16 @@ ZOO_ONLY_KEYS: frozenset[str] = frozenset(
         "env_kwargs",
         "monitor_kwargs",
     }
+)
+#: rl-zoo3 keys that wrap or vectorise the environment (rl-zoo3's ExperimentManager applies them). build_model
+#: does not, so the experiment commands refuse them unless they are off (see :func:`refuse_unapplied`).
+ENV_WRAPPING_KEYS: tuple[str, ...] = (
+    "n_envs",
+    "normalize",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "monitor_kwargs",
 )
 # rl-zoo3 keys that build_model turns into the model's ``action_noise``.
 NOISE_KEYS: frozenset[str] = frozenset({"noise_type", "noise_std"})
@@ -161,6 +172,33 @@ def _check_keys(algo: str, keys: list[str], what: str) -> None:
         raise ValueError(f"unknown {what}(s) {unknown} for {algo}{hint}; allowed: {sorted(allowed)}")
 
 
+def _is_off(key: str, value: Any) -> bool:
+    """Whether an :data:`ENV_WRAPPING_KEYS` value asks for nothing: one env, or a value rl-zoo3 reads as false."""
+    if key == "n_envs":
+        return _is_int(value) and value == 1
+    return value is None or value is False or (isinstance(value, dict) and not value)
+
+
+def refuse_unapplied(settings: dict[str, Any], source: str, applied: Collection[str] = ()) -> None:
+    """Refuse every :data:`ENV_WRAPPING_KEYS` entry of ``settings`` that is on but not in ``applied``.
+
+    A run of such settings would train without the wrapper while its record claims it.
+
+    :param settings: rl-zoo3-style settings (an override or a registry entry)
+    :param source: Where they come from, for the message (e.g. ``"--set"``)
+    :param applied: The wrapping keys the caller does apply
+    :raises ValueError: naming the first key and what to do instead
+    """
+    for key in ENV_WRAPPING_KEYS:
+        if key in settings and key not in applied and not _is_off(key, settings[key]):
+            off = "1" if key == "n_envs" else "false" if key == "normalize" else "null"
+            raise ValueError(
+                f"{source} {key}={settings[key]!r} is an rl-zoo3 setting that this command does not apply (its runs "
+                f"train on one unwrapped env, and a record must not claim it); remove it or set it to {off}, or "
+                "train with rl-zoo3 (sb3-paramact zoo train) to use it"
+            )
+
+
 def parse_policy_kwargs(text: str) -> dict[str, Any]:
     """Parse a zoo-style ``policy_kwargs`` string such as ``"dict(net_arch=[400, 300], activation_fn=nn.ReLU)"``.
 
@@ -227,11 +265,14 @@ def _is_number(value: Any) -> bool:
 
 
 def _check_int(settings: dict[str, Any], key: str, minimum: int, *extra: int) -> None:
+    """Check ``settings[key]`` and make it an ``int``; a whole float such as ``1e6`` (as users write it) counts."""
     if key in settings:
         value = settings[key]
-        if not _is_int(value) or (value < minimum and value not in extra):
+        whole = _is_int(value) or (_is_number(value) and math.isfinite(value) and float(value).is_integer())
+        if not whole or (value < minimum and value not in extra):
             allowed = f"an int >= {minimum}" + "".join(f" or {v}" for v in extra)
             raise ValueError(f"{key} must be {allowed}, got {value!r}")
+        settings[key] = int(value)
 
 
 def _check_fraction(settings: dict[str, Any], key: str) -> None:
@@ -360,12 +401,30 @@ def _accepted_kwargs(policy_class: type) -> set[str] | None:
     return None
 
 
+def _check_net_arch(value: Any) -> None:
+    """SB3's off-policy ``net_arch``: None, a list of layer sizes, or ``{pi: [...], qf: [...]}``."""
+
+    def sizes(layers: Any) -> bool:
+        return isinstance(layers, (list, tuple)) and all(_is_int(size) and size >= 1 for size in layers)
+
+    if value is None or sizes(value):
+        return
+    if isinstance(value, dict) and set(value) == {"pi", "qf"} and all(sizes(v) for v in value.values()):
+        return
+    raise ValueError(
+        "policy_kwargs net_arch must be a list of layer sizes (ints >= 1) such as [64, 64], or a mapping "
+        f"{{pi: [sizes], qf: [sizes]}} for the actor and the critic, got {value!r}"
+    )
+
+
 def _check_policy_kwargs(algo: str, policy: Any, policy_kwargs: Any) -> dict[str, Any]:
     if isinstance(policy_kwargs, str):
         policy_kwargs = parse_policy_kwargs(policy_kwargs)
     if not isinstance(policy_kwargs, dict):
         raise TypeError(f"policy_kwargs must be a mapping or a zoo-style 'dict(...)' string, got {policy_kwargs!r}")
     policy_kwargs = {key: _class_name_to_class(key, value) for key, value in policy_kwargs.items()}
+    if "net_arch" in policy_kwargs:
+        _check_net_arch(policy_kwargs["net_arch"])
     policy_class = _policy_class(algo, policy)
     accepted = _accepted_kwargs(policy_class)
     unknown = sorted(key for key in policy_kwargs if accepted is not None and key not in accepted)
@@ -602,7 +661,7 @@ def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
         policy_class = _policy_class(algo, settings["policy"])
         try:
             policy_class(env.observation_space, env.action_space, lambda _: 1e-3, **settings["policy_kwargs"])
-        except (TypeError, ValueError, AssertionError) as error:
+        except (TypeError, ValueError, AssertionError, RuntimeError) as error:
             raise ValueError(
                 f"policy_kwargs={settings['policy_kwargs']!r} for {policy_class.__name__}: {error}"
             ) from None

@@ -11,13 +11,17 @@ import gymnasium as gym
 
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
-from sb3_paramact.experiments.common.presets import Preset
+from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
-from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams
+from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams, refuse_unapplied
 from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
 
+#: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
+APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
+#: The settings that adapting a given model (``--model``, ``--models-from``) reads; the rest are the model's own.
+GIVEN_MODEL_KEYS: tuple[str, ...] = ("noise_type", "noise_std", "env_kwargs")
 #: The actuator-change options, as ``ActuatorResponseWrapper`` arguments.
 RESPONSE_OPTIONS: tuple[str, ...] = ("gain", "bias", "deadzone", "saturation", "time_constant")
 
@@ -180,12 +184,24 @@ def given_model(config: dict[str, Any], variant: str, seed: int) -> str | None:
     return grid.get(str(seed)) or config["models"].get(variant)
 
 
+def _refuse_pretraining_settings(args: argparse.Namespace, option: str) -> None:
+    """Refuse the ``--set`` keys and ``--n-timesteps`` that only pre-training reads, when ``option`` gives models."""
+    unused = sorted({key for key, _ in args.overrides} - set(GIVEN_MODEL_KEYS))
+    if args.n_timesteps is not None:
+        unused.insert(0, "--n-timesteps")
+    if unused:
+        raise ValueError(
+            f"{option} gives trained models, adapted as they were saved: {unused} would not be used (they set up "
+            f"pre-training); with {option} only --set {', '.join(GIVEN_MODEL_KEYS)} apply"
+        )
+
+
 def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     """Check every option and return the run's full configuration (JSON-able); nothing is trained here.
 
     :raises ValueError: naming the bad option and the valid choices
     """
-    preset = _preset(args)
+    preset, set_overrides = take_budget(_preset(args), dict(args.overrides), args.n_timesteps)
     algo, env_id = preset.algo, args.env
     registered = known_envs(algo)
     if args.model and args.models_from:
@@ -202,18 +218,24 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         grid = _grid_models(args.models_from, algo, probe) if args.models_from else {}
     finally:
         probe.close()
+    if models or grid:
+        _refuse_pretraining_settings(args, "--model" if models else "--models-from")
     if preset.eval_every > preset.adapt_steps:
         raise ValueError(f"--eval-every ({preset.eval_every}) must not exceed --adapt-steps ({preset.adapt_steps})")
     variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
-    overrides = {**preset.overrides, **dict(args.overrides)}
+    overrides = {**preset.overrides, **set_overrides}
     if preset.n_timesteps is not None:
         overrides["n_timesteps"] = preset.n_timesteps
     settings: dict[str, dict[str, Any]] = {}
+    refuse_unapplied(set_overrides, "--set", APPLIED_WRAPPING_KEYS)
     if env_id in registered:
         for variant in variants:
             settings[variant] = load_hyperparams(algo, env_id, variant, overrides)
+            refuse_unapplied(
+                settings[variant], f"the {algo} settings of {env_id} (registry and preset):", APPLIED_WRAPPING_KEYS
+            )
             if variant not in models and variant not in grid:
                 check_buildable(algo, env_id, settings[variant])
     elif dict(args.overrides) or args.n_timesteps:
