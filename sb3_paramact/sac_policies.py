@@ -32,7 +32,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 from torch import nn
 
-from sb3_paramact.distributions import ParamSquashedGaussianDistribution
+from sb3_paramact.distributions import ParamSquashedGaussianDistribution, squash_actions
 from sb3_paramact.layers import ClassicTanh, ParamTanh, Squash
 from sb3_paramact.layout import upgrade_optimizer_on_load
 from sb3_paramact.policies import check_action_space, check_head_options, check_weight_norm
@@ -109,6 +109,19 @@ class _StochasticHeadActor(Actor):
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """The Gaussian mean and the squash's ``k``/``x0`` (distribution keyword arguments) of the head."""
         raise NotImplementedError
+
+    def deterministic_action(self, obs: PyTorchObs) -> th.Tensor:
+        """The deterministic action ``actor(obs, deterministic=True)``, computed without the distribution object.
+
+        The squash of the Gaussian mean (``tanh(k (mu - x0))``, or ``tanh`` of the classic head's mean): the
+        mode that ``predict(obs, deterministic=True)`` returns, before the map to the action bounds. Export
+        (:mod:`sb3_paramact.export`) traces this method.
+
+        :param obs: Observations as the actor's ``forward`` takes them
+        :return: Actions in [-1, 1], ``(batch, n_actuators)``
+        """
+        mean_actions, _, kwargs = self.get_action_dist_params(obs)
+        return squash_actions(mean_actions, kwargs.get("k"), kwargs.get("x0"), self.action_dist.squash)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         """Return the Gaussian's mean and log standard deviation, and the keyword arguments of the distribution.

@@ -44,8 +44,10 @@ from tests.envs import BoundsEnv
 
 try:
     from sb3_contrib import TQC
+
+    from sb3_paramact.caps.tqc import CAPSTQC
 except ImportError:  # the `contrib` (or `zoo`) extra brings it; without it the TQC forms are left out
-    TQC = None
+    TQC = CAPSTQC = None
 
 LOW, HIGH = [-2.0, 0.0], [1.0, 5.0]
 ATOL = 1e-5
@@ -108,22 +110,45 @@ class Form:
         return "-".join(filter(None, [self.algo.__name__, self.policy, extra]))
 
 
-FORMS: list[Form] = [
+HEADS: tuple[str, ...] = ("ParamTanh", "ClassicTanh")
+OBS_FORMS: tuple[tuple[str, str], ...] = (("", "mlp"), ("Cnn", "cnn"), ("MultiInput", "dict"))
+STOCHASTIC: tuple[type[BaseAlgorithm], ...] = (SAC, *((TQC,) if TQC is not None else ()))
+HEAD_OPTIONS = dict(branch_from="features", squash="sigmoid", weight_norm=True)
+SDE = dict(use_sde=True)
+
+#: Every head of every algorithm in every observation form, the head options and gSDE, SB3's own policies,
+#: and the CAPS algorithms (same policies, CAPS in the loss only).
+MODEL_LIST: list[Form] = [
     *(
         Form(algo, f"{prefix}{head}Policy", obs)
-        for algo in (TD3, DDPG)
-        for head in ("ParamTanh", "ClassicTanh")
-        for prefix, obs in (("", "mlp"), ("Cnn", "cnn"), ("MultiInput", "dict"))
+        for algo in (TD3, DDPG, *STOCHASTIC)
+        for head in HEADS
+        for prefix, obs in OBS_FORMS
     ),
-    Form(TD3, "ParamTanhPolicy", kwargs=dict(branch_from="features", squash="sigmoid", weight_norm=True)),
+    *(Form(algo, f"{head}Policy", algo_kwargs=SDE) for algo in STOCHASTIC for head in HEADS),
+    Form(TD3, "ParamTanhPolicy", kwargs=HEAD_OPTIONS),
+    Form(DDPG, "ClassicTanhPolicy", kwargs=dict(weight_norm=True)),
+    *(Form(algo, "ParamTanhPolicy", kwargs=HEAD_OPTIONS, algo_kwargs=SDE) for algo in STOCHASTIC),
+    *(Form(algo, "ClassicTanhPolicy", kwargs=dict(weight_norm=True), algo_kwargs=SDE) for algo in STOCHASTIC),
     Form(TD3, "MlpPolicy"),
     Form(SAC, "MlpPolicy"),
-    Form(CAPSTD3, "ParamTanhPolicy"),  # the package's CAPS algorithms: same policies, CAPS in the loss only
-    Form(CAPSSAC, "MlpPolicy"),
     Form(SAC, "CnnPolicy", "cnn"),
-    Form(SAC, "MlpPolicy", algo_kwargs=dict(use_sde=True)),  # gSDE: the mode of its own distribution
+    Form(SAC, "MlpPolicy", algo_kwargs=SDE),  # gSDE: the mode of its own distribution
     *((Form(TQC, "MlpPolicy"), Form(TQC, "MultiInputPolicy", "dict")) if TQC is not None else ()),
+    Form(CAPSTD3, "ParamTanhPolicy"),
+    Form(CAPSSAC, "MlpPolicy"),
+    Form(CAPSSAC, "ParamTanhPolicy", algo_kwargs=SDE),
+    *((Form(CAPSTQC, "ClassicTanhPolicy"),) if CAPSTQC is not None else ()),
 ]
+
+
+def has_head(form: Form) -> bool:
+    """Whether the form's policy is one of the package's (clipped after the map to the bounds)."""
+    return "TanhPolicy" in form.policy
+
+
+def has_param_head(form: Form) -> bool:
+    return "ParamTanh" in form.policy
 
 
 def make_env(obs: str) -> gym.Env:
@@ -137,7 +162,7 @@ def build(form: Form, env: Any, seed: int = 0) -> BaseAlgorithm:
         policy_kwargs["features_extractor_kwargs"] = dict(features_dim=8)
     elif form.obs == "dict":
         policy_kwargs["features_extractor_kwargs"] = dict(cnn_output_dim=8)
-    if form.algo is TQC:
+    if TQC is not None and issubclass(form.algo, TQC):
         policy_kwargs["n_quantiles"] = 5
     model = form.algo(
         form.policy,
@@ -194,6 +219,7 @@ def take(obs: Any, n: int) -> Any:
 
 @dataclass
 class Exported:
+    form: Form
     model: BaseAlgorithm
     onnx: Path
     torchscript: Path
@@ -201,19 +227,23 @@ class Exported:
     random: Any
 
 
-@pytest.fixture(scope="module", params=FORMS, ids=lambda form: form.id)
+@pytest.fixture(scope="module", params=MODEL_LIST, ids=lambda form: form.id)
 def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Exported:
-    """A model of each form, exported to ONNX from Python and to TorchScript by the CLI from its saved zip."""
+    """A model of each form, exported to ONNX from Python and to TorchScript by the CLI from its saved zip.
+
+    A parameterised head is exported with its ``k`` and ``x0`` outputs.
+    """
     form: Form = request.param
     folder = tmp_path_factory.mktemp("export")
     model = build(form, make_env(form.obs))
     model.save(folder / "model.zip")
-    onnx_path = export_onnx(model, folder / "actor.onnx")
+    onnx_path = export_onnx(model, folder / "actor.onnx", activation_params=has_param_head(form))
     ts_path = folder / "actor.pt"
-    assert cli_main(["export", str(folder / "model.zip"), "--format", "torchscript", "--out", str(ts_path)]) == 0
+    args = ["export", str(folder / "model.zip"), "--format", "torchscript", "--out", str(ts_path)]
+    assert cli_main([*args, *(["--activation-params"] if has_param_head(form) else [])]) == 0
     real = real_observations(model, BATCH)
     rand = random_observations(model.observation_space, BATCH, seed=1)
-    return Exported(model, onnx_path, ts_path, real, rand)
+    return Exported(form, model, onnx_path, ts_path, real, rand)
 
 
 def run_onnx(path: Path, obs: Any) -> np.ndarray:
@@ -226,7 +256,8 @@ def run_onnx(path: Path, obs: Any) -> np.ndarray:
 def run_torchscript(path: Path, obs: Any) -> np.ndarray:
     module = th.jit.load(str(path))
     with th.no_grad():
-        return module(*(th.as_tensor(a) for a in as_inputs(obs, read_metadata(path)))).numpy()
+        out = module(*(th.as_tensor(a) for a in as_inputs(obs, read_metadata(path))))
+    return (out[0] if isinstance(out, tuple) else out).numpy()
 
 
 @pytest.mark.parametrize("runner", [run_onnx, run_torchscript], ids=["onnx", "torchscript"])
@@ -246,16 +277,19 @@ def test_exported_equals_predict(exported: Exported, runner: Any, which: str, ba
 
 def test_metadata(exported: Exported) -> None:
     meta = read_metadata(exported.onnx)
-    assert meta["opset"] == ONNX_OPSET and meta["outputs"] == ["action"]
+    assert meta["opset"] == ONNX_OPSET
+    assert meta["outputs"] == (["action", "k", "x0"] if has_param_head(exported.form) else ["action"])
     assert meta["action_low"] == LOW and meta["action_high"] == HIGH
     assert meta["inputs"][0]["shape"][0] == "batch"
     assert read_metadata(exported.torchscript)["inputs"] == meta["inputs"]
+    assert read_metadata(exported.torchscript)["outputs"] == meta["outputs"]
     session = onnxruntime.InferenceSession(str(exported.onnx), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == [spec["name"] for spec in meta["inputs"]]
+    assert [o.name for o in session.get_outputs()] == meta["outputs"]
     assert session.get_inputs()[0].shape[0] == "batch"
-    head_policy = exported.model.policy_class.__module__ == "sb3_paramact.policies"
     # The package's policies clip after the affine map (as their unscale_action does); SB3's do not.
-    assert meta["baked_in"]["clip_to_bounds"] is head_policy
+    assert meta["baked_in"]["clip_to_bounds"] is has_head(exported.form)
+    assert meta["baked_in"]["unscale_action"] is True
 
 
 FRESH_TORCH = """
@@ -263,11 +297,15 @@ import sys
 import numpy as np
 import torch
 module = torch.jit.load(sys.argv[1])
-inputs = [torch.from_numpy(np.load(path)) for path in sys.argv[3:]]
-with torch.no_grad():
-    out = module(*inputs)
-out = out if isinstance(out, tuple) else (out,)
-np.savez(sys.argv[2], *[o.numpy() for o in out])
+outputs = {}
+with np.load(sys.argv[3]) as sets, torch.no_grad():
+    for name in sorted({key.split("/")[0] for key in sets.files}):
+        count = sum(key.startswith(name + "/") for key in sets.files)
+        inputs = [torch.from_numpy(sets[f"{name}/{i}"]) for i in range(count)]
+        out = module(*inputs)
+        for j, tensor in enumerate(out if isinstance(out, tuple) else (out,)):
+            outputs[f"{name}/{j}"] = tensor.numpy()
+np.savez(sys.argv[2], **outputs)
 assert not {"sb3_paramact", "stable_baselines3", "gymnasium", "onnxruntime"} & set(sys.modules), sorted(sys.modules)
 """
 FRESH_ONNX = """
@@ -275,50 +313,57 @@ import sys
 import numpy as np
 import onnxruntime
 session = onnxruntime.InferenceSession(sys.argv[1], providers=["CPUExecutionProvider"])
-feeds = {i.name: np.load(path) for i, path in zip(session.get_inputs(), sys.argv[3:])}
-np.savez(sys.argv[2], *session.run(None, feeds))
+outputs = {}
+with np.load(sys.argv[3]) as sets:
+    for name in sorted({key.split("/")[0] for key in sets.files}):
+        feeds = {i.name: sets[f"{name}/{n}"] for n, i in enumerate(session.get_inputs())}
+        for j, array in enumerate(session.run(None, feeds)):
+            outputs[f"{name}/{j}"] = array
+np.savez(sys.argv[2], **outputs)
 assert not {"sb3_paramact", "stable_baselines3", "gymnasium", "torch"} & set(sys.modules), sorted(sys.modules)
 """
 
 
-def run_fresh(script: str, path: Path, inputs: list[np.ndarray], folder: Path) -> list[np.ndarray]:
-    """Run ``script`` in a new Python process on ``inputs``; return its outputs."""
-    paths = []
-    for i, array in enumerate(inputs):
-        paths.append(folder / f"in{i}.npy")
-        np.save(paths[-1], array)
+def run_fresh(script: str, path: Path, sets: dict[str, list[np.ndarray]], folder: Path) -> dict[str, list[np.ndarray]]:
+    """Run ``script`` in a new Python process on each named set of inputs; return the outputs of each set."""
+    inputs = folder / "inputs.npz"
+    np.savez(inputs, **{f"{name}/{i}": array for name, arrays in sets.items() for i, array in enumerate(arrays)})
     out = folder / "out.npz"
-    subprocess.run(
-        [sys.executable, "-c", script, str(path), str(out), *map(str, paths)],
-        check=True,
-        capture_output=True,
-        text=True,
+    result = subprocess.run(
+        [sys.executable, "-c", script, str(path), str(out), str(inputs)], capture_output=True, text=True
     )
+    assert result.returncode == 0, result.stderr
     with np.load(out) as data:
-        return [data[f"arr_{i}"] for i in range(len(data.files))]
+        count = {name: sum(key.startswith(name + "/") for key in data.files) for name in sets}
+        return {name: [data[f"{name}/{j}"] for j in range(count[name])] for name in sets}
 
 
-@pytest.mark.parametrize("obs_kind", ["mlp", "dict"])
-def test_fresh_process_with_activation_params(obs_kind: str, tmp_path: Path) -> None:
-    """Both files load alone in a new process; ``k`` and ``x0`` equal the actor's ``activation_parameters``."""
-    prefix = "" if obs_kind == "mlp" else "MultiInput"
-    model = build(Form(TD3, f"{prefix}ParamTanhPolicy", obs_kind), make_env(obs_kind))
-    obs = real_observations(model, BATCH)
-    files = [
-        (FRESH_TORCH, export_torchscript(model, tmp_path / "a.pt", activation_params=True)),
-        (FRESH_ONNX, export_onnx(model, tmp_path / "a.onnx", activation_params=True)),
-    ]
-    obs_tensor, _ = model.policy.obs_to_tensor(obs)
-    with th.no_grad():
-        k, x0 = (t.numpy() for t in model.actor.activation_parameters(obs_tensor))
-    assert np.ptp(k) > 1e-4 and np.ptp(x0) > 1e-4  # trained: not the constant initial head
-    for script, path in files:
-        meta = read_metadata(path)
-        assert meta["outputs"] == ["action", "k", "x0"]
-        actions, k_out, x0_out = run_fresh(script, path, as_inputs(obs, meta), tmp_path)
-        np.testing.assert_allclose(actions, model.predict(obs, deterministic=True)[0], rtol=0, atol=ATOL)
-        np.testing.assert_allclose(k_out, k, rtol=0, atol=ATOL)
-        np.testing.assert_allclose(x0_out, x0, rtol=0, atol=ATOL)
+@pytest.mark.parametrize("file_format", ["onnx", "torchscript"])
+def test_fresh_process_equals_predict(exported: Exported, file_format: str, tmp_path: Path) -> None:
+    """Each file loads alone in a new process (torch only, or onnxruntime only): its action equals ``predict``,
+    and its ``k`` and ``x0`` (for a parameterised head) the actor's ``activation_parameters``, at batch 1 and N."""
+    path = exported.onnx if file_format == "onnx" else exported.torchscript
+    meta = read_metadata(path)
+    observations = {
+        "real": exported.real,
+        "random": exported.random,
+        "one": take(exported.random, 1),
+    }
+    sets = {name: as_inputs(obs, meta) for name, obs in observations.items()}
+    outputs = run_fresh(FRESH_ONNX if file_format == "onnx" else FRESH_TORCH, path, sets, tmp_path)
+    model = exported.model
+    for name, obs in observations.items():
+        got = outputs[name]
+        assert len(got) == len(meta["outputs"])
+        np.testing.assert_allclose(got[0], model.predict(obs, deterministic=True)[0], rtol=0, atol=ATOL)
+        if has_param_head(exported.form):
+            obs_tensor, _ = model.policy.obs_to_tensor(obs)
+            with th.no_grad():
+                k, x0 = (t.numpy() for t in model.actor.activation_parameters(obs_tensor))
+            if name != "one":
+                assert np.ptp(k) > 1e-4 and np.ptp(x0) > 1e-4  # trained: not the constant initial head
+            np.testing.assert_allclose(got[1], k, rtol=0, atol=ATOL)
+            np.testing.assert_allclose(got[2], x0, rtol=0, atol=ATOL)
 
 
 @pytest.mark.parametrize("obs_kind", ["mlp", "dict"])

@@ -24,6 +24,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import (
     DiagGaussianDistribution,
+    Distribution,
     SquashedDiagGaussianDistribution,
     StateDependentNoiseDistribution,
 )
@@ -147,14 +148,21 @@ class _CustomMode(_Mode):
 def _cpu_copy(actor: nn.Module) -> nn.Module:
     """A CPU copy of ``actor`` in eval mode, without the state of its distribution's last sample.
 
-    gSDE's distribution keeps the tensors of its last sample, still attached to the autograd graph,
-    which ``deepcopy`` refuses; the deterministic action needs none of them.
+    A distribution keeps the tensors of its last sample (gSDE's exploration matrix, the squash's ``k`` and
+    ``x0``, nested in a distribution that wraps another), still attached to the autograd graph after a
+    training step, which ``deepcopy`` refuses; the deterministic action needs none of them.
     """
     memo: dict[int, Any] = {}
-    dist = getattr(actor, "action_dist", None)
-    for value in vars(dist).values() if dist is not None else ():
-        if isinstance(value, th.distributions.Distribution) or (isinstance(value, th.Tensor) and not value.is_leaf):
-            memo[id(value)] = None
+    pending, seen = [getattr(actor, "action_dist", None)], set()
+    while pending:
+        dist = pending.pop()
+        if not isinstance(dist, Distribution) or id(dist) in seen:
+            continue
+        seen.add(id(dist))
+        for value in vars(dist).values():
+            if isinstance(value, th.distributions.Distribution) or (isinstance(value, th.Tensor) and not value.is_leaf):
+                memo[id(value)] = None
+            pending.append(value)
     return copy.deepcopy(actor, memo).cpu().eval()
 
 
