@@ -43,6 +43,31 @@ def check_action_space(action_space: spaces.Space) -> spaces.Box:
     return action_space
 
 
+def check_observation_space(
+    policy: object, observation_space: spaces.Space, features_extractor_class: type[BaseFeaturesExtractor]
+) -> None:
+    """Refuse ``Dict`` observations for a policy whose features extractor cannot take them, as SB3 does.
+
+    SB3 refuses ``MlpPolicy`` and ``CnnPolicy`` on a ``Dict`` space (by name, in ``BaseAlgorithm``); the
+    package's Mlp and Cnn forms would otherwise build and then fail at the first step. A custom features
+    extractor is trusted.
+
+    :param policy: The policy being built (an instance of a head policy, with ``actor_class``)
+    :param observation_space: Its observation space
+    :param features_extractor_class: The features extractor it will use
+    :raises ValueError: for a ``Dict`` space with ``FlattenExtractor`` or ``NatureCNN``, naming the MultiInput form
+    """
+    if not isinstance(observation_space, spaces.Dict) or not issubclass(
+        features_extractor_class, (FlattenExtractor, NatureCNN)
+    ):
+        return
+    param = callable(getattr(getattr(policy, "actor_class", None), "activation_parameters", None))
+    multi_input = "MultiInput" + VARIANTS["param" if param else "classic"]
+    raise ValueError(
+        f"You must use `{multi_input}` when working with dict observation space, not {type(policy).__name__}"
+    )
+
+
 class _HeadActor(Actor):
     """SB3's TD3 actor with its final ``nn.Tanh`` replaced by an action head.
 
@@ -327,13 +352,15 @@ class ParamTanhPolicy(_HeadPolicy):
         self.branch_from = branch_from
         self.squash = squash
         self.weight_norm = weight_norm
+        features_extractor_class = features_extractor_class or self.default_features_extractor_class
+        check_observation_space(self, observation_space, features_extractor_class)
         super().__init__(
             observation_space,
             action_space,
             lr_schedule,
             net_arch,
             activation_fn,
-            features_extractor_class or self.default_features_extractor_class,
+            features_extractor_class,
             features_extractor_kwargs,
             normalize_images,
             optimizer_class,
@@ -396,13 +423,15 @@ class ClassicTanhPolicy(_HeadPolicy):
         check_action_space(action_space)
         check_weight_norm(weight_norm)
         self.weight_norm = weight_norm
+        features_extractor_class = features_extractor_class or self.default_features_extractor_class
+        check_observation_space(self, observation_space, features_extractor_class)
         super().__init__(
             observation_space,
             action_space,
             lr_schedule,
             net_arch,
             activation_fn,
-            features_extractor_class or self.default_features_extractor_class,
+            features_extractor_class,
             features_extractor_kwargs,
             normalize_images,
             optimizer_class,

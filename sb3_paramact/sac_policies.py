@@ -35,7 +35,12 @@ from torch import nn
 from sb3_paramact.distributions import ParamSquashedGaussianDistribution, squash_actions
 from sb3_paramact.layers import ClassicTanh, ParamTanh, Squash
 from sb3_paramact.layout import upgrade_optimizer_on_load
-from sb3_paramact.policies import check_action_space, check_head_options, check_weight_norm
+from sb3_paramact.policies import (
+    check_action_space,
+    check_head_options,
+    check_observation_space,
+    check_weight_norm,
+)
 
 if TYPE_CHECKING:
     _PolicyBase = BasePolicy
@@ -319,12 +324,11 @@ class StochasticHeadPolicy(_PolicyBase):
     actor_kwargs: dict[str, Any]
     actor: _StochasticHeadActor
 
-    def _policy_kwargs(self, kwargs: dict[str, Any]) -> dict[str, Any]:
-        """``kwargs`` with this class's default features extractor where none is given."""
-        return dict(
-            kwargs,
-            features_extractor_class=kwargs.get("features_extractor_class") or self.default_features_extractor_class,
-        )
+    def _policy_kwargs(self, observation_space: spaces.Space, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """``kwargs`` with this class's default features extractor where none is given (checked against the space)."""
+        features_extractor_class = kwargs.get("features_extractor_class") or self.default_features_extractor_class
+        check_observation_space(self, observation_space, features_extractor_class)
+        return dict(kwargs, features_extractor_class=features_extractor_class)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _StochasticHeadActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
@@ -397,7 +401,9 @@ class ParamTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
     ) -> None:
         check_action_space(action_space)
         self.head_options = param_head_options(k_range, k_init, branch_from, squash, weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
@@ -426,7 +432,9 @@ class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
     ) -> None:
         check_action_space(action_space)
         self.head_options = classic_head_options(weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class CnnParamTanhSACPolicy(ParamTanhSACPolicy):

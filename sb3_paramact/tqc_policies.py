@@ -61,7 +61,9 @@ class ParamTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[misc]
     ) -> None:
         check_action_space(action_space)
         self.head_options = param_head_options(k_range, k_init, branch_from, squash, weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class ClassicTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[misc]
@@ -90,7 +92,9 @@ class ClassicTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[mis
     ) -> None:
         check_action_space(action_space)
         self.head_options = classic_head_options(weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class CnnParamTanhTQCPolicy(ParamTanhTQCPolicy):

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from stable_baselines3 import DDPG, TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv, FakeImageEnv, SimpleMultiObsEnv
+from stable_baselines3.common.torch_layers import CombinedExtractor
 from stable_baselines3.td3.policies import TD3Policy
 
 import sb3_paramact
@@ -236,3 +237,33 @@ class TestBadInput:
     def test_classic_rejects_param_options(self) -> None:
         with pytest.raises(TypeError, match="k_range"):
             TD3("ClassicTanhPolicy", "Pendulum-v1", policy_kwargs=dict(k_range=(0.1, 25.0)))
+
+
+def _all_algos() -> list[type]:
+    from stable_baselines3 import SAC
+
+    try:
+        from sb3_contrib import TQC
+    except ImportError:
+        return [TD3, DDPG, SAC]
+    return [TD3, DDPG, SAC, TQC]
+
+
+@pytest.mark.parametrize("algo", _all_algos(), ids=lambda algo: algo.__name__)
+@pytest.mark.parametrize(
+    "policy", ["ParamTanhPolicy", "ClassicTanhPolicy", "CnnParamTanhPolicy", "CnnClassicTanhPolicy"]
+)
+def test_dict_observations_need_the_multi_input_form(algo: type, policy: str) -> None:
+    """The Mlp and Cnn forms refuse a Dict space when built, with SB3's own hint, as SB3 does for MlpPolicy."""
+    env = SimpleMultiObsEnv(random_start=True, discrete_actions=False)
+    multi_input = "MultiInput" + policy.removeprefix("Cnn")
+    message = rf"You must use `{multi_input}` when working with dict observation space, not \w+"
+    with pytest.raises(ValueError, match=message):
+        algo(policy, env, policy_kwargs=dict(net_arch=[8]), buffer_size=100)
+    policy_class = algo.policy_aliases[policy]  # built directly, as policy.load does
+    with pytest.raises(ValueError, match=message):
+        policy_class(env.observation_space, env.action_space, lr)
+    # The MultiInput form, and a form given a features extractor that takes a Dict, build.
+    algo(multi_input, env, policy_kwargs=dict(net_arch=[8]), buffer_size=100)
+    kwargs = dict(net_arch=[8], features_extractor_class=CombinedExtractor)
+    algo(policy, env, policy_kwargs=kwargs, buffer_size=100).predict(env.reset()[0])
