@@ -410,6 +410,19 @@ def test_channels_last_images(dict_obs: bool, tmp_path: Path) -> None:
     assert read_metadata(export_onnx(model, tmp_path / "b.onnx"))["inputs"][0]["shape"] == ["batch", *IMAGE]
 
 
+def test_cli_channels_last(tmp_path: Path) -> None:
+    """``export --channels-last`` on the command line: the file takes the env's (H, W, C) images."""
+    env = ImageEnv(channels_last=True)
+    model = build(Form(SAC, "CnnParamTanhPolicy", "cnn"), env)
+    model.save(tmp_path / "m.zip")
+    args = ["export", str(tmp_path / "m.zip"), "--format", "onnx", "--out", str(tmp_path / "a.onnx")]
+    assert cli_main([*args, "--channels-last"]) == 0
+    assert read_metadata(tmp_path / "a.onnx")["inputs"][0]["shape"] == ["batch", 36, 36, 1]
+    raw = random_observations(env.observation_space, BATCH, seed=4)
+    expected = model.predict(raw, deterministic=True)[0]
+    np.testing.assert_allclose(run_onnx(tmp_path / "a.onnx", raw), expected, rtol=0, atol=ATOL)
+
+
 class HalfActor(ParamTanhActor):
     """States a deterministic action that is not what ``predict`` does: the check must catch it."""
 

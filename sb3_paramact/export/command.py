@@ -56,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
             args.out,
             vec_normalize=vec_normalize,
             activation_params=args.activation_params,
+            channels_last=args.channels_last,
             check=not args.no_check,
         )
     except (FileNotFoundError, ImportError, RuntimeError, TypeError, ValueError) as error:
