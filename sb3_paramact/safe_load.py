@@ -24,6 +24,7 @@ import base64
 import inspect
 import io
 import json
+import pickle
 import pickletools
 import re
 import warnings
@@ -185,8 +186,53 @@ def _read_zip(path: str | Path) -> tuple[dict[str, Any], dict[str, bytes]]:
     return data, tensors
 
 
-def _torch_load(blob: bytes, device: th.device) -> Any:
-    return th.load(io.BytesIO(blob), map_location=device, weights_only=True)
+def weights_only_reason(error: BaseException) -> str:
+    """The one line of ``torch.load(weights_only=True)``'s refusal that names what the file holds.
+
+    :param error: The error ``torch.load`` raised
+    """
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    reason = next((line for line in lines if line.startswith("WeightsUnpickler error:")), lines[0] if lines else "")
+    return reason.removeprefix("WeightsUnpickler error:").strip().split(". ")[0].rstrip(".")
+
+
+def _torch_load(blob: bytes, device: th.device, name: str = "the weights") -> Any:
+    try:
+        return th.load(io.BytesIO(blob), map_location=device, weights_only=True)
+    except pickle.UnpicklingError as error:
+        raise ValueError(
+            f"torch.load(weights_only=True) refuses {name}: it holds more than tensors ({weights_only_reason(error)})"
+        ) from None
+
+
+def stored_policy_reference(path: str | Path) -> tuple[str, str]:
+    """``(module, qualname)`` of the policy class an SB3 file names, read off its pickle's opcodes (nothing is run).
+
+    :param path: The ``.zip`` file
+    :raises ValueError: if the file is not an SB3 model or its policy class is more than a class reference
+    """
+    data, _ = _read_zip(path)
+    return _global_reference(data.get("policy_class"), "policy_class")
+
+
+def file_algorithms(path: str | Path, algorithms: dict[str, type[BaseAlgorithm]]) -> list[str]:
+    """The names in ``algorithms`` whose registered policies (``policy_aliases``) include the file's policy class.
+
+    Read without unpickling (:func:`stored_policy_reference`). Empty when the class is none of them (a
+    custom policy) or the file does not name a class plainly: the caller cannot tell the file's algorithm.
+
+    :param path: The ``.zip`` file
+    :param algorithms: Algorithm name -> class, e.g. ``{"td3": TD3, "sac": SAC}``
+    """
+    try:
+        reference = stored_policy_reference(path)
+    except (ValueError, OSError):
+        return []
+    return [
+        name
+        for name, algo in algorithms.items()
+        if reference in {(cls.__module__, cls.__qualname__) for cls in algo.policy_aliases.values()}
+    ]
 
 
 def load_weights(path: str | Path, model: BaseAlgorithm, *, optimizers: bool = True) -> list[str]:
@@ -207,8 +253,9 @@ def load_weights(path: str | Path, model: BaseAlgorithm, *, optimizers: bool = T
     if "policy" not in tensors:
         raise ValueError(f"{path} has no policy weights (policy.pth)")
     device = model.device
+    state = _torch_load(tensors["policy"], device, f"policy.pth of {path}")
     try:
-        model.policy.load_state_dict(_torch_load(tensors["policy"], device))
+        model.policy.load_state_dict(state)
     except RuntimeError as error:
         raise ValueError(f"the policy weights in {path} do not fit {type(model.policy).__name__}: {error}") from error
     skipped: list[str] = []
@@ -218,15 +265,20 @@ def load_weights(path: str | Path, model: BaseAlgorithm, *, optimizers: bool = T
         if name == "policy" or name not in tensors:
             continue
         optimizer = attrgetter(name)(model)  # a name SB3 itself lists for this model, not one from the file
+        state = _torch_load(tensors[name], device, f"{name}.pth of {path}")  # a refusal is an error, not a misfit
         try:
-            optimizer.load_state_dict(_torch_load(tensors[name], device))
+            optimizer.load_state_dict(state)
         except (ValueError, KeyError) as error:
             skipped.append(name)
             warnings.warn(
                 f"{path}: the saved {name} does not fit the model's optimizer ({error}); it starts afresh",
                 stacklevel=2,
             )
-    variables = _torch_load(tensors["pytorch_variables"], device) if "pytorch_variables" in tensors else {}
+    variables = (
+        _torch_load(tensors["pytorch_variables"], device, f"pytorch_variables.pth of {path}")
+        if "pytorch_variables" in tensors
+        else {}
+    )
     for name, value in (variables or {}).items():
         current = getattr(model, name, None) if str(name).isidentifier() else None
         if isinstance(current, th.Tensor) and isinstance(value, th.Tensor) and current.shape == value.shape:

@@ -274,3 +274,15 @@ def test_models_from_takes_only_what_the_grid_has(compare_grid: Path, tmp_path: 
          "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert seeds.returncode == 2 and "--seeds [5] have no finished run of every variant" in seeds.stderr
+
+
+def test_a_model_of_another_algorithm_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A SAC file with ``--algo td3``: the one-line error says which algorithm the file holds."""
+    from stable_baselines3 import SAC
+
+    SAC("ParamTanhPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8])).save(tmp_path / "sac.zip")
+    with pytest.raises(SystemExit) as info:
+        main(["--gain", "0.5", "--algo", "td3", "--model", str(tmp_path / "sac.zip"), "--out", str(tmp_path / "a")])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "is a sac model, not --algo td3" in err and "Traceback" not in err

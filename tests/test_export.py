@@ -553,6 +553,70 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
     assert code == 1 and "algo must be one of ['ddpg', 'sac', 'td3', 'tqc']" in capsys.readouterr().err
 
 
+def test_cli_bad_arguments_give_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A folder as ``--out`` and an unknown ``--safe-env``: argparse's one line and exit code 2."""
+    TD3("ParamTanhPolicy", BoundsEnv(LOW, HIGH), policy_kwargs=dict(net_arch=[8])).save(tmp_path / "m.zip")
+    args = ["export", str(tmp_path / "m.zip"), "--format", "onnx"]
+    cases = {
+        "folder": ([*args, "--out", str(tmp_path)], rf"--out '{re.escape(str(tmp_path))}' is a folder; give the file"),
+        "env": (
+            [*args, "--out", str(tmp_path / "a.onnx"), "--algo", "td3", "--safe-env", "Pendlum-v1"],
+            r"--safe-env 'Pendlum-v1' is not a registered gymnasium environment id \(.*Did you mean: `Pendulum`",
+        ),
+    }
+    for name, (argv, message) in cases.items():
+        with pytest.raises(SystemExit) as info:
+            cli_main(argv)
+        err = capsys.readouterr().err
+        assert info.value.code == 2, name
+        assert re.search(message, err.splitlines()[-1]), (name, err)
+        assert "Traceback" not in err, name
+
+
+def _with_refused_weights(source: Path, target: Path) -> Path:
+    """A copy of the SB3 file ``source`` whose ``policy.pth`` holds an object ``weights_only`` refuses."""
+    import argparse
+    import io
+
+    buffer = io.BytesIO()
+    th.save({"x": argparse.Namespace(a=1)}, buffer)
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(target, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, buffer.getvalue() if name == "policy.pth" else src.read(name))
+    return target
+
+
+def test_cli_bad_models_give_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Weights that ``torch.load(weights_only=True)`` refuses, and a file of another algorithm than ``--algo``
+    (with and without ``--safe-env``): one line naming the problem, exit code 1."""
+    TD3("ParamTanhPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8])).save(tmp_path / "td3.zip")
+    SAC("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8])).save(tmp_path / "sac.zip")
+    refused = str(_with_refused_weights(tmp_path / "td3.zip", tmp_path / "refused.zip"))
+    sac, td3 = str(tmp_path / "sac.zip"), str(tmp_path / "td3.zip")
+    safe = ["--safe-env", "Pendulum-v1"]
+    weights = r"torch.load\(weights_only=True\) refuses .*: .*hold.* more than tensors \(.*argparse.Namespace"
+    cases = {
+        "weights": ([refused], weights),
+        "weights, safe": ([refused, "--algo", "td3", *safe], weights),
+        "sac as td3": (
+            [sac, "--algo", "td3"],
+            r"'.*sac.zip' holds a sac model \(policy .*SACPolicy\), not a td3 model",
+        ),
+        "sac as td3, safe": ([sac, "--algo", "td3", *safe], "holds a sac model .*not a td3 model: use --algo sac"),
+        "td3 as sac": ([td3, "--algo", "sac"], "holds a td3 or ddpg model .*not a sac model: use --algo td3 or ddpg"),
+        **({"td3 as tqc": ([td3, "--algo", "tqc"], "holds a td3 or ddpg model")} if TQC is not None else {}),
+    }
+    for name, (argv, message) in cases.items():
+        code = cli_main(["export", *argv, "--format", "onnx", "--out", str(tmp_path / "a.onnx")])
+        err = capsys.readouterr().err
+        assert code == 1, (name, err)
+        assert err.startswith("sb3-paramact export: error: ") and err.count("\n") == 1, (name, err)
+        assert re.search(message, err), (name, err)
+    assert not (tmp_path / "a.onnx").exists()
+    with pytest.raises(ValueError, match="holds a sac model"):  # the Python API says the same
+        load_model(sac, algo="ddpg")
+
+
 def test_cli_safe_load(tmp_path: Path) -> None:
     """``--safe-env`` loads without unpickling; the file equals the original model's predict."""
     model = build(Form(TD3, "ParamTanhPolicy"), gym.make("Pendulum-v1"))

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import base64
+import io
 import json
 import pathlib
 import pickle
@@ -19,7 +21,7 @@ from torch import nn
 
 import sb3_paramact
 from sb3_paramact.finetune import freeze_trunk
-from sb3_paramact.safe_load import load_weights, safe_load
+from sb3_paramact.safe_load import file_algorithms, load_weights, safe_load
 
 DATA = Path(__file__).resolve().parent / "data"
 OBS = np.random.default_rng(0).normal(size=(16, 3)).astype(np.float32)
@@ -193,3 +195,44 @@ def test_a_damaged_pickle_is_refused(tmp_path: Path) -> None:
             archive.writestr(name, content)
     with pytest.raises(ValueError, match="'policy_class' is not a valid pickle"):
         safe_load(bad, TD3, "Pendulum-v1", device="cpu")
+
+
+def with_member(source: Path, target: Path, member: str, payload: object) -> Path:
+    """A copy of the SB3 file ``source`` whose ``member`` (a ``.pth``) is ``torch.save(payload)``."""
+    with zipfile.ZipFile(source) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    with zipfile.ZipFile(target, "w") as archive:
+        for name, content in members.items():
+            if name == member:
+                buffer = io.BytesIO()
+                th.save(payload, buffer)
+                content = buffer.getvalue()
+            archive.writestr(name, content)
+    return target
+
+
+@pytest.mark.parametrize("member", ["policy.pth", "actor.optimizer.pth"])
+def test_weights_that_torch_refuses_give_one_line(tmp_path: Path, member: str) -> None:
+    """A ``.pth`` that ``torch.load(weights_only=True)`` refuses: a ValueError in one line naming the entry."""
+    trained(TD3).save(tmp_path / "model.zip")
+    bad = with_member(tmp_path / "model.zip", tmp_path / "bad.zip", member, {"x": argparse.Namespace(a=1)})
+    with pytest.raises(ValueError) as info:
+        safe_load(bad, TD3, "Pendulum-v1", device="cpu")
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"torch.load(weights_only=True) refuses {member} of {bad}: it holds more than tensors")
+    assert "argparse.Namespace" in message
+
+
+def test_file_algorithms_read_without_unpickling(tmp_path: Path) -> None:
+    """The algorithms whose registered policies include the file's class, from the pickle's opcodes alone."""
+    from stable_baselines3 import SAC
+
+    algorithms = {"td3": TD3, "ddpg": DDPG, "sac": SAC}
+    TD3("ParamTanhPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}).save(tmp_path / "td3.zip")
+    SAC("MlpPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8]}).save(tmp_path / "sac.zip")
+    assert sorted(file_algorithms(tmp_path / "td3.zip", algorithms)) == ["ddpg", "td3"]
+    assert file_algorithms(tmp_path / "sac.zip", algorithms) == ["sac"]
+    marker = tmp_path / "ran.txt"
+    crafted(tmp_path / "td3.zip", tmp_path / "bad.zip", "policy_class", WritesAFile(marker))
+    assert file_algorithms(tmp_path / "bad.zip", algorithms) == [] and not marker.exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 
@@ -38,12 +39,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
+    """``parser.error`` unless ``env_id`` is registered with gymnasium (gymnasium's hint, "Did you mean", included)."""
+    import gymnasium as gym
+
+    try:
+        gym.spec(env_id)
+    except (gym.error.Error, ImportError) as error:
+        hint = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        parser.error(
+            f"--safe-env {env_id!r} is not a registered gymnasium environment id ({hint}); "
+            "gymnasium.pprint_registry() lists the ids"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit code (0 written and checked, 1 error, 2 bad arguments)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.safe_env and args.vecnormalize:
         parser.error("--vecnormalize reads a pickle, which can run code: it cannot be combined with --safe-env")
+    if Path(args.out).is_dir():
+        example = Path(args.out) / ("actor.onnx" if args.format == "onnx" else "actor.pt")
+        parser.error(f"--out {args.out!r} is a folder; give the file to write, e.g. --out {example}")
+    if args.safe_env:
+        _check_env_id(parser, args.safe_env)
     from sb3_paramact.export.loading import load_model, load_vec_normalize
     from sb3_paramact.export.writers import ONNX_OPSET, export_onnx, export_torchscript, read_metadata
 

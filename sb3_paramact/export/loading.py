@@ -21,6 +21,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 
+from sb3_paramact.safe_load import file_algorithms, safe_load, stored_policy_reference, weights_only_reason
+
 
 def algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
     """Algorithm name -> class, for the algorithms whose models can be exported (TQC when sb3-contrib is installed)."""
@@ -102,6 +104,36 @@ def algorithm_for(policy_class: type) -> type[BaseAlgorithm]:
     )
 
 
+def check_algo_of_file(path: str | Path, algo: str, algorithms: dict[str, type[BaseAlgorithm]]) -> None:
+    """Refuse a model file whose policy class belongs to another algorithm than ``algo``, before loading it.
+
+    The class is read off the file without unpickling (:func:`sb3_paramact.safe_load.file_algorithms`); a
+    class registered on no algorithm (a custom policy) passes, and loading decides.
+
+    :param path: A file written by ``model.save``
+    :param algo: The algorithm asked for, a key of ``algorithms``
+    :param algorithms: Algorithm name -> class, the algorithms the caller accepts
+    :raises ValueError: if the file's policy class is registered on other algorithms only, naming them
+    """
+    held = file_algorithms(path, algorithms)
+    if held and algo not in held:
+        module, name = stored_policy_reference(path)
+        raise ValueError(
+            f"{str(path)!r} holds a {' or '.join(held)} model (policy {module}.{name}), not a {algo} model: "
+            f"use --algo {' or '.join(held)}, or leave it out to read the algorithm off the file"
+        )
+
+
+def _one_line(error: BaseException) -> str:
+    """The message of ``error`` in one line: the reason of a ``weights_only`` refusal, else its first line."""
+    if isinstance(error, pickle.UnpicklingError):
+        return "torch.load(weights_only=True) refuses its weights: they hold more than tensors " + (
+            f"({weights_only_reason(error)})"
+        )
+    lines = str(error).strip().splitlines()
+    return lines[0] if lines else type(error).__name__
+
+
 def load_model(path: str | Path, algo: str | None = None, safe_env: str | None = None) -> BaseAlgorithm:
     """Load an SB3 model zip on the CPU for export; the algorithm comes from the stored policy class.
 
@@ -110,7 +142,9 @@ def load_model(path: str | Path, algo: str | None = None, safe_env: str | None =
     :param safe_env: Load without unpickling anything (:func:`sb3_paramact.safe_load.safe_load`), for a
         file of unknown origin: the id of the gymnasium environment whose spaces the model has; needs ``algo``
     :raises FileNotFoundError: if the file does not exist
-    :raises ValueError: for a non-zip, corrupt or non-model file, an unknown ``algo`` or an unsupported policy
+    :raises ValueError: for a non-zip, corrupt or non-model file, an unknown ``algo``, a file of another
+        algorithm than ``algo``, an unknown ``safe_env``, weights that ``torch.load(weights_only=True)``
+        refuses, or an unsupported policy
     """
     import sb3_paramact  # noqa: F401  (registers the package's policy names, which saved files may use)
 
@@ -121,20 +155,30 @@ def load_model(path: str | Path, algo: str | None = None, safe_env: str | None =
         if algo is None:
             raise ValueError("safe_env needs algo: without unpickling, the file does not say its algorithm")
         _read_data(Path(path))  # the same clear errors for a bad file
+        check_algo_of_file(path, algo, algos)
         import gymnasium as gym
 
-        from sb3_paramact.safe_load import safe_load
-
-        return safe_load(path, algos[algo], gym.make(safe_env), device="cpu")
+        try:
+            env = gym.make(safe_env)
+        except gym.error.Error as error:
+            raise ValueError(f"safe_env {safe_env!r} is not a gymnasium environment id: {_one_line(error)}") from None
+        return safe_load(path, algos[algo], env, device="cpu")
     if algo is None:
         algo_class = algorithm_for(policy_class_of(path))
     else:
-        policy_class_of(path)  # the same clear errors for a bad file
+        check_algo_of_file(path, algo, algos)
+        policy_class = policy_class_of(path)  # the same clear errors for a bad file
+        held = algorithm_for(policy_class)
+        if not issubclass(algos[algo], held):  # a custom policy class, which the registered names do not know
+            raise ValueError(
+                f"{str(path)!r} holds a {held.__name__} model (policy {policy_class.__qualname__}), "
+                f"not a {algo} model: use --algo {held.__name__.lower()}, or leave it out"
+            )
         algo_class = algos[algo]
     try:
         return algo_class.load(path, device="cpu")
     except Exception as error:
-        raise ValueError(f"cannot load {str(path)!r} as a {algo_class.__name__} model: {error}") from error
+        raise ValueError(f"cannot load {str(path)!r} as a {algo_class.__name__} model: {_one_line(error)}") from error
 
 
 def load_vec_normalize(path: str | Path) -> VecNormalize:

@@ -16,6 +16,7 @@ from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams
+from sb3_paramact.safe_load import file_algorithms
 from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
 
 #: The actuator-change options, as ``ActuatorResponseWrapper`` arguments.
@@ -74,6 +75,9 @@ def _checked_variant(path: Path, algo: str, probe: gym.Env, option: str = "--mod
     """The variant of the model file ``path``, after checking it against ``--algo`` and ``--env``."""
     if not Path(path).is_file():
         raise ValueError(f"{option} {str(path)!r} is not a file")
+    held = file_algorithms(path, ALGO_CLASSES)  # read off the file without unpickling it
+    if held and algo not in held:
+        raise ValueError(f"{option} {str(path)!r} is a {' or '.join(held)} model, not --algo {algo}")
     try:
         model = ALGO_CLASSES[algo].load(path, device="cpu")
     except Exception as error:
