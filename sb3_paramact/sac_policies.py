@@ -32,10 +32,15 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 from torch import nn
 
-from sb3_paramact.distributions import ParamSquashedGaussianDistribution
+from sb3_paramact.distributions import ParamSquashedGaussianDistribution, squash_actions
 from sb3_paramact.layers import ClassicTanh, ParamTanh, Squash
 from sb3_paramact.layout import upgrade_optimizer_on_load
-from sb3_paramact.policies import check_action_space, check_head_options, check_weight_norm
+from sb3_paramact.policies import (
+    check_action_space,
+    check_head_options,
+    check_observation_space,
+    check_weight_norm,
+)
 
 if TYPE_CHECKING:
     _PolicyBase = BasePolicy
@@ -109,6 +114,19 @@ class _StochasticHeadActor(Actor):
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """The Gaussian mean and the squash's ``k``/``x0`` (distribution keyword arguments) of the head."""
         raise NotImplementedError
+
+    def deterministic_action(self, obs: PyTorchObs) -> th.Tensor:
+        """The deterministic action ``actor(obs, deterministic=True)``, computed without the distribution object.
+
+        The squash of the Gaussian mean (``tanh(k (mu - x0))``, or ``tanh`` of the classic head's mean): the
+        mode that ``predict(obs, deterministic=True)`` returns, before the map to the action bounds. Export
+        (:mod:`sb3_paramact.export`) traces this method.
+
+        :param obs: Observations as the actor's ``forward`` takes them
+        :return: Actions in [-1, 1], ``(batch, n_actuators)``
+        """
+        mean_actions, _, kwargs = self.get_action_dist_params(obs)
+        return squash_actions(mean_actions, kwargs.get("k"), kwargs.get("x0"), self.action_dist.squash)
 
     def get_action_dist_params(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         """Return the Gaussian's mean and log standard deviation, and the keyword arguments of the distribution.
@@ -306,12 +324,11 @@ class StochasticHeadPolicy(_PolicyBase):
     actor_kwargs: dict[str, Any]
     actor: _StochasticHeadActor
 
-    def _policy_kwargs(self, kwargs: dict[str, Any]) -> dict[str, Any]:
-        """``kwargs`` with this class's default features extractor where none is given."""
-        return dict(
-            kwargs,
-            features_extractor_class=kwargs.get("features_extractor_class") or self.default_features_extractor_class,
-        )
+    def _policy_kwargs(self, observation_space: spaces.Space, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """``kwargs`` with this class's default features extractor where none is given (checked against the space)."""
+        features_extractor_class = kwargs.get("features_extractor_class") or self.default_features_extractor_class
+        check_observation_space(self, observation_space, features_extractor_class)
+        return dict(kwargs, features_extractor_class=features_extractor_class)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _StochasticHeadActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
@@ -384,7 +401,9 @@ class ParamTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
     ) -> None:
         check_action_space(action_space)
         self.head_options = param_head_options(k_range, k_init, branch_from, squash, weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
@@ -413,7 +432,9 @@ class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
     ) -> None:
         check_action_space(action_space)
         self.head_options = classic_head_options(weight_norm)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(kwargs))
+        super().__init__(
+            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        )
 
 
 class CnnParamTanhSACPolicy(ParamTanhSACPolicy):
