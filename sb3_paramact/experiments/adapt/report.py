@@ -8,9 +8,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.legend_handler import HandlerTuple
 
 from sb3_paramact.experiments.adapt.cells import ARMS
 from sb3_paramact.experiments.common.records import RunStore, atomic_write_bytes, atomic_write_text
+from sb3_paramact.plotting import png_bytes
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.stats import MeanStd, t_interval
 
@@ -136,39 +139,49 @@ ARM_STYLES = {
 }
 
 
-def plot_curves(config: dict[str, Any], rows: list[dict[str, Any]], path: Path) -> None:
-    """Plot the mean test reward (over seeds; band: min to max) against adaptation steps, one panel per variant."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    variants = config["variants"]
-    fig, axes = plt.subplots(1, len(variants), figsize=(5 * len(variants), 3.6), sharey=True, squeeze=False)
-    for ax, variant in zip(axes[0], variants):
+def adapt_figure(config: dict[str, Any], rows: list[dict[str, Any]]) -> Figure:
+    """Per variant (panel): the mean test reward over seeds against adaptation steps for each arm, with the
+    range over seeds as a band, and the mean before the change as a dashed line."""
+    variants, n_seeds = config["variants"], len(config["seeds"])
+    fig = Figure(figsize=(4.6 * len(variants), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(variants), sharey=True, squeeze=False)[0]
+    handles: list[Any] = []
+    labels: list[str] = []
+    for ax, variant in zip(axes, variants):
         before = [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == "before_change"]
-        ax.axhline(float(np.mean(before)), color="black", linestyle="--", linewidth=1, label="before change")
+        line = ax.axhline(float(np.mean(before)), color="black", linestyle="--", linewidth=1)
+        if not handles:
+            handles.append(line)
+            labels.append(f"before the change: mean over {n_seeds} seeds")
         for arm in ARMS:
             steps = sorted({r["adapt_step"] for r in rows if r["variant"] == variant and r["arm"] == arm})
             per_step = [
                 [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == arm and r["adapt_step"] == s]
                 for s in steps
             ]
-            color, label = ARM_STYLES[arm]
-            ax.plot(steps, [np.mean(v) for v in per_step], color=color, marker="o", markersize=3, label=label)
-            if len(config["seeds"]) > 1:
-                ax.fill_between(steps, [min(v) for v in per_step], [max(v) for v in per_step], color=color, alpha=0.15)
-        ax.set_title(f"{VARIANTS[variant]}")
-        ax.set_xlabel("adaptation steps")
+            colour, label = ARM_STYLES[arm]
+            (mean,) = ax.plot(steps, [np.mean(v) for v in per_step], color=colour, marker="o", markersize=3)
+            handle: Any = mean
+            if n_seeds > 1:
+                band = ax.fill_between(steps, [min(v) for v in per_step], [max(v) for v in per_step], color=colour,
+                                       alpha=0.15, lw=0)  # fmt: skip
+                handle, label = (mean, band), f"{label}: mean over {n_seeds} seeds (band: lowest to highest seed)"
+            if len(handles) < len(ARMS) + 1:
+                handles.append(handle)
+                labels.append(label)
+        ax.set_title(f"{VARIANTS[variant]}", fontsize=9)
+        ax.set_xlabel("adaptation steps on the changed env")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("test reward")
-    axes[0][-1].legend(fontsize=8)
+    axes[0].set_ylabel("mean test reward")
+    fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=7,
+               handler_map={tuple: HandlerTuple(ndivide=None)})  # fmt: skip
     fig.suptitle(
         f"{config['algo'].upper()} {config['env']}: " + ", ".join(f"{k}={v}" for k, v in config["response"].items()),
         fontsize=10,
     )
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
+    return fig
+
+
+def plot_curves(config: dict[str, Any], rows: list[dict[str, Any]], path: Path) -> None:
+    """Write :func:`adapt_figure` to ``path`` as PNG (the same bytes for the same rows)."""
+    atomic_write_bytes(path, png_bytes(adapt_figure(config, rows), dpi=120))

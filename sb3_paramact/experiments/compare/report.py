@@ -18,20 +18,9 @@ import numpy as np
 
 from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text
 from sb3_paramact.experiments.common.variants import COMPARISONS
-from sb3_paramact.experiments.compare.figures import (
-    BASELINE,
-    LABELS,
-    NEW,
-    ORDER,
-    actions_figure,
-    activation_figure,
-    best_run,
-    load_trace,
-    png_bytes,
-    rewards_figure,
-    training_figure,
-)
+from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.plotting import png_bytes
 from sb3_paramact.stats import (
     MeanStd,
     compare_variants,
@@ -350,14 +339,7 @@ def write_report(
 
     for env, by_variant in grouped.items():
         env_rows = [r for r in rows if r["env_id"] == env]
-        figures = {"training": training_figure(env, summaries[env]), "rewards": rewards_figure(env, env_rows)}
-        traces = {
-            v: (run, load_trace(out_dir, run["run_id"])) for v, runs in by_variant.items() for run in [best_run(runs)]
-        }
-        figures["actions"] = actions_figure(env, traces)
-        if NEW in traces and "k" in traces[NEW][1]:
-            figures["activation"] = activation_figure(env, *traces[NEW])
-        for name, figure in figures.items():
+        for name, figure in env_figures(out_dir, env, by_variant, summaries[env], env_rows).items():
             atomic_write_bytes(report_dir / "figures" / f"{env}_{name}.png", png_bytes(figure))
 
     lines = ["# sb3-paramact comparison: parameterised vs classic tanh actor head", ""]
