@@ -233,16 +233,52 @@ def test_a_damaged_record_is_named_and_its_run_redone(tmp_path: Path) -> None:
     assert fifth.damaged == [run_id] and "trace.npz is missing" in log.getvalue()
 
 
-def test_report_only_trains_nothing_and_rebuilds_the_same_report(tmp_path: Path) -> None:
+def _report_files(out: Path) -> dict[str, bytes]:
+    names = ["report.md", "summary.json", "episodes.csv", "runs.jsonl"]
+    return {name: (out / name).read_bytes() for name in names} | {
+        path.name: path.read_bytes() for path in sorted((out / "figures").glob("*.png"))
+    }
+
+
+def test_report_only_trains_nothing_and_rebuilds_the_same_report_byte_for_byte(tmp_path: Path) -> None:
     argv = [*TINY, "--seeds", "1", "--workers", "1", "--out", str(tmp_path)]
     assert main(argv) == 0
-    report = (tmp_path / "report.md").read_text()
+    made = _report_files(tmp_path)
+    assert len(made) == 4 + 4  # and four figures
     records = {p: p.stat().st_mtime_ns for p in (tmp_path / "records").glob("*.json")}
-    assert main([*argv, "--report-only"]) == 0
-    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "records").glob("*.json")} == records
-    strip = [line for line in report.splitlines() if "wall time" not in line and "command" not in line]
-    again = (tmp_path / "report.md").read_text().splitlines()
-    assert [line for line in again if "wall time" not in line and "command" not in line] == strip
+    for _ in range(2):
+        assert main([*argv, "--report-only"]) == 0
+        assert {p: p.stat().st_mtime_ns for p in (tmp_path / "records").glob("*.json")} == records
+        again = _report_files(tmp_path)
+        assert [name for name in made if again[name] != made[name]] == []
+    report = made["report.md"].decode()
+    (command,) = [line for line in report.splitlines() if line.startswith("- command:")]
+    assert "wall time" not in report and "--workers" not in command and "--report-only" not in command
+    assert "- runs: 2; core-hours:" in report and "- sittings: 1 " in report
+
+
+def test_the_compute_log_comes_from_the_records(tmp_path: Path) -> None:
+    from sb3_paramact.experiments.common.compute import compute_log
+
+    machine = {"cpu": "C", "cpu_capability": "AVX2", "cpu_count": 2, "torch_threads": 1}
+    versions = {"sb3-paramact": "0.3.0"}
+
+    def record(command: str, invocation: str | None, train: float, total: float) -> dict[str, object]:
+        return {"command": command, "invocation": invocation, "train_seconds": train, "total_seconds": total,
+                "machine": machine, "versions": versions}  # fmt: skip
+
+    records = [record("a", "t1", 3600, 5400), record("a", "t1", 1800, 1800), record("a", "t2", 0, 3600)]
+    text = "\n".join(compute_log([*records, record("b", None, 360, 360)]))
+    assert "runs: 4; core-hours: 3.10 in all, of which training 1.60 and final testing 1.50" in text
+    assert "C [AVX2], 2 cores: 4 runs" in text and "sittings: 3" in text
+    assert "| `a` | t1 | 2 | 2.00 | 0.3.0 |" in text and "| `b` | not recorded | 1 | 0.10 | 0.3.0 |" in text
+
+
+def test_the_report_s_command_leaves_out_how_the_grid_ran() -> None:
+    from sb3_paramact.experiments.compare.command import grid_command
+
+    given = ["--preset", "quick", "--workers", "2", "--backend=ray", "--out", "x", "--report-only"]
+    assert grid_command(given) == "sb3-paramact compare --preset quick --out x"
 
 
 def test_the_report_states_each_env_s_own_budget(tmp_path: Path) -> None:

@@ -138,7 +138,12 @@ def test_adapt_figure_labels_its_bands() -> None:
         {"variant": v, "seed": s, "arm": arm, "adapt_step": step, "reward_mean": float(s + step)}
         for v in config["variants"]
         for s in SEEDS
-        for arm, steps in (("before_change", [0]), ("no_adaptation", [0, 10]), ("head_only", [0, 10]), ("full", [0, 10]))
+        for arm, steps in (
+            ("before_change", [0]),
+            ("no_adaptation", [0, 10]),
+            ("head_only", [0, 10]),
+            ("full", [0, 10]),
+        )
         for step in steps
     ]
     fig = adapt_figure(config, rows)

@@ -82,7 +82,26 @@ def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     return preset, build_grid(preset, variants, dict(args.overrides))
 
 
-def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: float) -> dict[str, Any]:
+#: Options that change how a grid runs, not what it holds: the report's command line leaves them out, so that
+#: a rebuild (``--report-only``) writes the same report as the invocation that trained the grid.
+RUN_OPTIONS: dict[str, int] = {"--report-only": 0, "--workers": 1, "--backend": 1, "--ray-address": 1}
+
+
+def grid_command(argv: list[str]) -> str:
+    """The command line that makes this grid: ``argv`` without :data:`RUN_OPTIONS` (and their values)."""
+    kept, skip = [], 0
+    for token in argv:
+        name = token.split("=", 1)[0]
+        if skip:
+            skip -= 1
+        elif name in RUN_OPTIONS:
+            skip = RUN_OPTIONS[name] if "=" not in token else 0
+        else:
+            kept.append(token)
+    return " ".join(["sb3-paramact compare", *kept])
+
+
+def _header(args: argparse.Namespace, preset: Preset, command: str) -> dict[str, Any]:
     return {
         "command": command,
         "preset": args.preset,
@@ -96,7 +115,6 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
             for env in preset.envs
             if env in preset.env_overrides
         },
-        "wall time of this invocation (s)": round(seconds, 1),
     }
 
 
@@ -123,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_paramact.experiments.compare.spec import open_store
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
 
-    start = time.time()
-    command = "sb3-paramact compare " + " ".join(sys.argv[1:] if argv is None else argv)
+    given = sys.argv[1:] if argv is None else argv
+    command = "sb3-paramact compare " + " ".join(given)
+    invocation = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     store = open_store(out_dir)
     failed: dict[str, str] = {}
     if args.report_only:
@@ -132,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         counts = f"report only: {done} of {len(specs)} runs finished"
     else:
         result = run_tasks(
-            [CompareTask(spec, command) for spec in specs],
+            [CompareTask(spec, command, invocation) for spec in specs],
             execute_task,
             store,
             label="compare",
@@ -143,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         failed = result.failed
         counts = summary_counts(result.finished, result.skipped, list(result.failed))
-    header = _header(args, preset, command, time.time() - start)
+    header = _header(args, preset, grid_command(list(given)))
     report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
     for run_id, trace in failed.items():

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_paramact.experiments.common.compute import compute_log
 from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
@@ -361,6 +362,7 @@ def write_report(
         lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)
     for env, summary in summaries.items():
         lines += _env_section(env, summary)
+    lines += compute_log(records)
     report = report_dir / "report.md"
     atomic_write_text(report, "\n".join(lines))
     return report

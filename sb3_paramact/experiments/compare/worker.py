@@ -138,14 +138,17 @@ def _read_tree(root: Path, prefix: str) -> dict[str, bytes]:
 
 @dataclass(frozen=True)
 class CompareTask:
-    """One run for a backend: its spec, and the command line that started the grid (kept in its record).
+    """One run for a backend: its spec, and the command line and start of the invocation that ran it (kept in
+    its record, for the report's compute log).
 
     :param spec: The run
     :param command: The driver's command line (workers see their own argv)
+    :param invocation: When the driver's invocation started (UTC, ISO 8601)
     """
 
     spec: RunSpec
     command: str | None = None
+    invocation: str | None = None
 
     @property
     def run_id(self) -> str:
@@ -159,7 +162,7 @@ class CompareTask:
 def execute_task(task: CompareTask, reporter: StepReporter) -> RunOutput:
     """Train, select, test and trace one run, reporting its steps to ``reporter``."""
     with tempfile.TemporaryDirectory(prefix="sb3-paramact-run-") as tmp:
-        return _execute(task.spec, Path(tmp), reporter, task.command)
+        return _execute(task.spec, Path(tmp), reporter, task.command, task.invocation)
 
 
 def finished_line(output: RunOutput) -> str:
@@ -171,7 +174,9 @@ def finished_line(output: RunOutput) -> str:
     )
 
 
-def _execute(spec: RunSpec, work: Path, reporter: StepReporter, command: str | None) -> RunOutput:
+def _execute(
+    spec: RunSpec, work: Path, reporter: StepReporter, command: str | None, invocation: str | None = None
+) -> RunOutput:
     start = time.time()
     run_id = spec.run_id
     model = build_model(spec.algo, spec.env_id, spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
@@ -208,6 +213,7 @@ def _execute(spec: RunSpec, work: Path, reporter: StepReporter, command: str | N
         "episodes": episodes,
         "pid": os.getpid(),
         "command": command,
+        "invocation": invocation,
     }
     record = make_record(
         RECORD_KIND, run_id, spec.to_dict(), result, files, library_versions(), machine_info(), artifacts
