@@ -238,6 +238,22 @@ def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid
             assert record["model_file"] == path
 
 
+def test_a_grid_model_is_measured_on_the_grid_s_test_episodes_not_its_selection_ones(
+    compare_grid: Path, tmp_path: Path
+) -> None:
+    # The grid tested each best model on one episode of at most 40 steps: the same measure before the change
+    # (--seeds 1: seed 0).
+    argv = [*QUICK, "--seeds", "1", "--eval-episodes", "1", "--max-steps", "40", "--adapt-steps", "100"]
+    assert main([*argv, "--eval-every", "100", "--models-from", str(compare_grid), "--out", str(tmp_path)]) == 0
+    for variant in ("param", "classic"):
+        (grid_record,) = [
+            json.loads(p.read_text()) for p in (compare_grid / "records").glob(f"*__{variant}__seed0__*.json")
+        ]
+        baseline = json.loads((tmp_path / "records" / f"{variant}__seed0__baseline.json").read_text())
+        assert baseline["before"]["mean"] == grid_record["test_mean_reward"]
+        assert baseline["config"]["eval_seeds"] == [e["test_seed"] for e in grid_record["episodes"]]
+
+
 def test_a_grid_model_names_no_temporary_tensorboard_folder(compare_grid: Path) -> None:
     # Each run trains with a TensorBoard folder under a temporary directory that is gone afterwards.
     models = sorted(compare_grid.glob("runs/*/best_model.zip"))

@@ -11,7 +11,8 @@ given with ``--model``), then measure the deterministic test reward
 
 Both fine-tuning arms start from the same saved weights and optimizer state, with a fresh replay buffer
 (the old transitions were produced by the old actuators), the same exploration noise, the same
-``--adapt-learning-starts`` and the same seed. Test episodes use the same seeds everywhere.
+``--adapt-learning-starts`` and the same seed. Test episodes use the same seeds everywhere: ``compare``'s
+test seeds, disjoint from the episodes that chose a grid's best checkpoint (``--models-from``).
 
 Outputs in ``--out``: ``results.csv`` (one row per variant, seed, arm and adaptation step), ``summary.md``
 (the table printed at the end), ``adapt.png``, ``config.json``, ``models/`` (the pre-trained models) and

@@ -12,7 +12,7 @@ import gymnasium as gym
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
 from sb3_paramact.experiments.common.presets import Preset
-from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE
+from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams
@@ -233,7 +233,8 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         "eval_steps": eval_points(preset.adapt_steps, preset.eval_every),
         "adapt_learning_starts": preset.adapt_learning_starts,
         "eval_episodes": preset.eval_episodes,
-        "eval_seeds": [EVAL_SEED_BASE + i for i in range(preset.eval_episodes)],
+        # compare's test episodes, not its checkpoint-selection ones: a grid's best model scores high on those.
+        "eval_seeds": [TEST_SEED_BASE + i for i in range(preset.eval_episodes)],
         "max_steps": preset.max_steps or spec_steps or 1000,
         "preset": args.preset,
     }

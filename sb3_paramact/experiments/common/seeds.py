@@ -1,8 +1,8 @@
 """Seeds of evaluation episodes, kept apart from each other and from the training seeds (0, 1, ...).
 
-Checkpoint selection (``compare``) and adaptation evaluations (``adapt``) use ``EVAL_SEED_BASE + i``;
-``compare``'s final test uses ``TEST_SEED_BASE + j``. The same for every run, so runs are compared on
-the same episodes.
+Checkpoint selection (``compare``) uses ``EVAL_SEED_BASE + i``; ``compare``'s final test and every
+evaluation of ``adapt`` use ``TEST_SEED_BASE + j``, so that a best model is never measured on the episodes
+that chose it. The same for every run, so runs are compared on the same episodes.
 """
 
 EVAL_SEED_BASE = 10_000
