@@ -107,15 +107,19 @@ def _seed_values(rows: list[dict[str, Any]], variant: str, key: str) -> tuple[li
 
 def rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
     """Per variant: every test episode's reward (violin), each seed's mean (one dot per seed, numbered) and
-    the mean of the seeds with its 95 % t-interval, for episode reward and step reward."""
+    the mean of the seeds with its 95 % t-interval, for episode reward and step reward. The y-range holds
+    every seed's mean and interval and the bulk of the episodes; episodes beyond it are counted in a note."""
     present = [v for v in ORDER if any(r["variant"] == v for r in rows)]
-    fig = Figure(figsize=(max(7.0, 2.2 * len(present) * 2), 4.2), layout="constrained")
+    stacked = len(present) > 2
+    width = max(7.0, 2.0 * len(present) + 1.0) if stacked else 8.8
+    fig = Figure(figsize=(width, 7.4 if stacked else 4.2), layout="constrained")
     panels = (
         ("reward", "episode reward", "episode reward"),
         ("step_reward", "step reward", "step reward (reward / length)"),
     )
     for i, (key, label, title) in enumerate(panels):
-        ax = fig.add_subplot(1, 2, i + 1)
+        ax = fig.add_subplot(2, 1, i + 1) if stacked else fig.add_subplot(1, 2, i + 1)
+        shown = []
         for x, variant in enumerate(present):
             colour = COLOURS[variant]
             episodes = np.asarray([r[key] for r in rows if r["variant"] == variant], np.float64)
@@ -132,12 +136,23 @@ def rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
             for seed, ox, value in zip(seeds, offsets, means):
                 ax.annotate(str(seed), (ox, value), xytext=(3, 0), textcoords="offset points", fontsize=5, va="center")
             mean, low, high = t_interval(means)
+            shown += [*means, low, high]
             if np.isfinite(low):
                 ax.errorbar([x + 0.3], [mean], yerr=[[mean - low], [high - mean]], fmt="D", color="black", ms=4,
                             capsize=3, lw=1)  # fmt: skip
             else:
                 ax.plot([x + 0.3], [mean], "D", color="black", ms=4)
-        ax.set_xticks(range(len(present)), [LABELS[v] for v in present], fontsize=7, rotation=12)
+        episodes = np.asarray([r[key] for r in rows], np.float64)
+        y_low, y_high = robust_limits(episodes)
+        kept = np.asarray([v for v in shown if np.isfinite(v)])
+        y_low, y_high = min(y_low, *kept) if kept.size else y_low, max(y_high, *kept) if kept.size else y_high
+        ax.set_ylim(y_low, y_high)
+        outside = episodes[(episodes < y_low) | (episodes > y_high)]
+        if outside.size:
+            ax.text(0.01, 0.01, f"{outside.size} of {episodes.size} episodes beyond the axis (from "
+                    f"{outside.min():.3g} to {outside.max():.3g})", transform=ax.transAxes, fontsize=6,
+                    va="bottom")  # fmt: skip
+        ax.set_xticks(range(len(present)), [LABELS[v] for v in present], fontsize=7, rotation=12 if not stacked else 0)
         ax.set(ylabel=label, title=title)
         ax.grid(axis="y", alpha=0.3)
         if i == 0:
