@@ -101,7 +101,7 @@ def test_rewards_figure_s_y_range_ignores_one_outlying_episode_and_counts_it() -
     rows[0] = {**rows[0], "reward": -5000.0}
     ax = rewards_figure("Pendulum-v1", rows).axes[0]
     low, _ = ax.get_ylim()
-    means = [line for line in ax.get_lines() if line.get_gid() == "seeds:param"][0].get_ydata()
+    means = next(line for line in ax.get_lines() if line.get_gid() == "seeds:param").get_ydata()
     assert -5000 < low <= min(means)  # the outlier drags its seed's mean down, and that mean stays in view
     assert any("1 of 24 episodes beyond the axis" in text.get_text() for text in ax.texts)
 
