@@ -7,13 +7,16 @@ the probability of improvement and the Welch t-test all take one score per seed 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from functools import lru_cache
+from itertools import combinations_with_replacement
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import stats as scipy_stats
+from scipy.optimize import brentq
+from scipy.special import gammaln
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,95 @@ def t_interval(values: Sequence[float] | np.ndarray, confidence: float = 0.95) -
     return mean, mean - half, mean + half
 
 
+def welch_se_df(new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """``(se, df)``: the standard error of ``mean(new) - mean(base)`` and its Welch-Satterthwaite degrees of freedom.
+
+    Both are NaN with fewer than two values per side; ``df`` is NaN when both samples are constant.
+    """
+    a, b = np.asarray(new, np.float64), np.asarray(base, np.float64)
+    if a.size < 2 or b.size < 2:
+        return math.nan, math.nan
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    if va + vb == 0:
+        return 0.0, math.nan
+    return math.sqrt(va + vb), (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+
+
+def welch_interval(
+    new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray, confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """``(difference, low, high)``: ``mean(new) - mean(base)`` with its Welch t confidence interval."""
+    difference = float(np.mean(new) - np.mean(base))
+    se, df = welch_se_df(new, base)
+    if math.isnan(df):
+        return (difference, difference, difference) if se == 0 else (difference, math.nan, math.nan)
+    half = float(scipy_stats.t.ppf(0.5 + confidence / 2, df)) * se
+    return difference, difference - half, difference + half
+
+
+def t_test_power(noncentrality: float, df: float, level: float = 0.05) -> float:
+    """Power of a two-sided t-test at ``level`` with ``df`` degrees of freedom, exactly (noncentral t)."""
+    critical = scipy_stats.t.ppf(1 - level / 2, df)
+    upper = scipy_stats.nct.sf(critical, df, noncentrality)
+    lower = scipy_stats.nct.cdf(-critical, df, noncentrality)  # NaN far in the tail, where it is 0
+    return float(upper + (0.0 if math.isnan(lower) else lower))
+
+
+def detectable_difference(
+    new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray, level: float = 0.05, power: float = 0.8
+) -> float:
+    """The smallest difference of means a two-sided Welch test of these seeds detects with ``power`` at ``level``.
+
+    Exact for the t statistic: the noncentrality at which the noncentral t with the seeds' Welch degrees
+    of freedom reaches ``power``, times the difference's standard error (the sample sds taken as the truth).
+    NaN with fewer than two values per side.
+    """
+    se, df = welch_se_df(new, base)
+    if math.isnan(df):
+        return math.nan
+    noncentrality = brentq(lambda nc: t_test_power(nc, df, level) - power, 0.0, 50.0)
+    return float(noncentrality * se)
+
+
+def seeds_needed(sd: float, difference: float, level: float = 0.05, power: float = 0.8) -> int:
+    """Seeds per variant for a two-sided Welch test at ``level`` to detect ``difference`` with ``power``.
+
+    Exact for equal seed counts and equal sds ``sd`` (the Welch degrees of freedom are then ``2 n - 2``).
+    """
+    if sd <= 0 or difference == 0 or math.isnan(sd):
+        return 2 if sd == 0 else 0
+    n = 2
+    while t_test_power(abs(difference) / (sd * math.sqrt(2 / n)), 2 * n - 2, level) < power:
+        n += 1
+    return n
+
+
+def pooled_sd_interval(
+    new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray, confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """``(sd, low, high)``: the pooled standard deviation of two samples with its chi-square interval."""
+    a, b = np.asarray(new, np.float64), np.asarray(base, np.float64)
+    df = a.size + b.size - 2
+    if a.size < 2 or b.size < 2:
+        return math.nan, math.nan, math.nan
+    sd = math.sqrt(((a.size - 1) * a.var(ddof=1) + (b.size - 1) * b.var(ddof=1)) / df)
+    tail = (1 - confidence) / 2
+    low = sd * math.sqrt(df / scipy_stats.chi2.ppf(1 - tail, df))
+    high = sd * math.sqrt(df / scipy_stats.chi2.ppf(tail, df))
+    return sd, low, high
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error); NaN entries stay NaN and do not count."""
+    order = sorted((p, i) for i, p in enumerate(p_values) if not math.isnan(p))
+    adjusted = [math.nan] * len(p_values)
+    running = 0.0
+    for rank, (p, i) in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * p))
+        adjusted[i] = running
+    return adjusted
+
+
 def iqm(values: Sequence[float] | np.ndarray) -> float:
     """Interquartile mean of all the values: the mean of the middle 50 %.
 
@@ -89,61 +181,173 @@ def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(per_task))
 
 
-@contextmanager
-def _seeded_global_numpy(seed: int) -> Iterator[None]:
-    """Seed numpy's global generator for the block, then restore it.
+#: The bootstrap's fixed seed: a rebuilt report draws the same resamples.
+BOOTSTRAP_SEED = 0
+#: Monte-Carlo bootstrap repetitions where the bootstrap is not enumerated (rliable's own default).
+BOOTSTRAP_REPS = 50_000
+#: Bootstrap distributions with at most this many distinct resamples are enumerated exactly (no
+#: Monte-Carlo error): up to 8 seeds for an IQM, 5 a side for a probability of improvement.
+EXACT_RESAMPLES = 20_000
+#: Binomial standard deviations of rank either side of an end over which its Monte-Carlo error is taken.
+_RANK_SDS = 3.0
 
-    rliable's stratified bootstrap draws its resamples from ``np.random.choice`` (the global generator) and
-    ignores its ``random_state`` argument for them, so this is what makes the intervals reproducible.
+
+class BootstrapInterval(NamedTuple):
+    """A statistic, its percentile-bootstrap interval, and the Monte-Carlo error of the interval's ends.
+
+    ``error`` bounds how far an end moves when the bootstrap is drawn again with another seed (the larger
+    half-range of the order statistics three binomial standard deviations of rank either side of each end;
+    0 for an enumerated bootstrap); :func:`stable_decimals` turns it into the digits worth printing.
     """
-    state = np.random.get_state()
-    np.random.seed(seed)
-    try:
-        yield
-    finally:
-        np.random.set_state(state)
+
+    point: float
+    low: float
+    high: float
+    error: float
+
+
+#: A statistic of resamples: one ``(k, n_i)`` array of counts (how often each value is drawn) per sample,
+#: to ``k`` values.
+Statistic = Callable[..., np.ndarray]
+
+
+@lru_cache(maxsize=16)
+def _compositions(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every count vector of a resample of ``n`` values with replacement, and its probability."""
+    rows = np.array([np.bincount(c, minlength=n) for c in combinations_with_replacement(range(n), n)])
+    log_weight = gammaln(n + 1) - gammaln(rows + 1).sum(axis=1) - n * math.log(n)
+    return rows, np.exp(log_weight)
+
+
+def _quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    """The ``q`` quantile (inverse of the cumulative distribution) of a weighted discrete distribution."""
+    order = np.argsort(values, kind="stable")
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][min(np.searchsorted(cumulative, q * cumulative[-1] * (1 - 1e-12)), values.size - 1)])
+
+
+def _exact_bootstrap(statistic: Statistic, sizes: Sequence[int], confidence: float) -> tuple[float, float, float]:
+    parts = [_compositions(n) for n in sizes]
+    if len(parts) == 1:
+        values, weights = statistic(parts[0][0]), parts[0][1]
+    else:
+        (ca, wa), (cb, wb) = parts
+        values = statistic(np.repeat(ca, len(cb), axis=0), np.tile(cb, (len(ca), 1)))
+        weights = np.outer(wa, wb).ravel()
+    tails = ((1 - confidence) / 2, (1 + confidence) / 2)
+    return _quantile(values, weights, tails[0]), _quantile(values, weights, tails[1]), 0.0
+
+
+def _bootstrap(
+    statistic: Statistic, sizes: Sequence[int], reps: int | None, confidence: float, seed: int
+) -> tuple[float, float, float]:
+    """``(low, high, error)`` of the percentile bootstrap of ``statistic``, each sample resampled on its own.
+
+    :param sizes: The samples' sizes
+    :param reps: Monte-Carlo repetitions; None: the exact distribution where it has at most
+        :data:`EXACT_RESAMPLES` resamples, else :data:`BOOTSTRAP_REPS`
+    """
+    if reps is None and math.prod(math.comb(2 * n - 1, n) for n in sizes) <= EXACT_RESAMPLES:
+        return _exact_bootstrap(statistic, sizes, confidence)
+    count = reps or BOOTSTRAP_REPS
+    rng = np.random.default_rng(seed)
+    values = np.sort(statistic(*[_counts(rng.integers(0, n, size=(count, n))) for n in sizes]))
+    ends, errors = [], []
+    for q in ((1 - confidence) / 2, (1 + confidence) / 2):
+        ends.append(float(np.percentile(values, 100 * q)))
+        rank, spread = q * (count - 1), _RANK_SDS * math.sqrt(count * q * (1 - q))
+        below = values[max(0, math.floor(rank - spread))]
+        above = values[min(count - 1, math.ceil(rank + spread))]
+        errors.append(float(max(ends[-1] - below, above - ends[-1])))
+    return ends[0], ends[1], max(errors)
+
+
+def _counts(indices: np.ndarray) -> np.ndarray:
+    """How often each of the ``n`` values is drawn in each row of ``(reps, n)`` resample indices."""
+    reps, n = indices.shape
+    return np.bincount((indices + n * np.arange(reps)[:, None]).ravel(), minlength=reps * n).reshape(reps, n)
+
+
+def _iqm_of_counts(array: np.ndarray) -> Statistic:
+    ordered = np.sort(array)
+    cut = int(0.25 * array.size)
+
+    def statistic(counts: np.ndarray) -> np.ndarray:
+        # Each row's counts sum to n, so repeating the value indices by their counts sorts every resample.
+        indices = np.repeat(np.tile(np.arange(array.size), len(counts)), counts.ravel()).reshape(counts.shape)
+        return np.asarray(ordered[indices[:, cut : array.size - cut]].mean(axis=1))
+
+    return statistic
 
 
 def iqm_interval(
-    scores: Sequence[float] | np.ndarray, reps: int = 2000, confidence: float = 0.95, seed: int = 0
-) -> tuple[float, float, float]:
-    """``(iqm, low, high)`` with rliable's stratified percentile bootstrap over runs (one task).
+    scores: Sequence[float] | np.ndarray,
+    reps: int | None = None,
+    confidence: float = 0.95,
+    seed: int = BOOTSTRAP_SEED,
+) -> BootstrapInterval:
+    """The IQM of the runs with its percentile-bootstrap interval over runs (rliable's stratified bootstrap
+    for one task, vectorised in numpy).
 
     With fewer than two runs there is no spread to resample: the interval is ``(nan, nan)``.
     """
-    from rliable import library
+    array = np.asarray(scores, np.float64).ravel()
+    if array.size < 2:
+        return BootstrapInterval(iqm(array), math.nan, math.nan, math.nan)
+    return BootstrapInterval(iqm(array), *_bootstrap(_iqm_of_counts(array), [array.size], reps, confidence, seed))
 
-    matrix = np.asarray(scores, np.float64).reshape(-1, 1)
-    if len(matrix) < 2:
-        return iqm(matrix.ravel()), math.nan, math.nan
-    with _seeded_global_numpy(seed):
-        point, interval = library.get_interval_estimates(
-            {"x": matrix},
-            lambda s: np.array([iqm(s)]),
-            reps=reps,
-            confidence_interval_size=confidence,
-        )
-    low, high = np.ravel(interval["x"])
-    return float(point["x"][0]), float(low), float(high)
+
+def _improvement_of_counts(a: np.ndarray, b: np.ndarray) -> Statistic:
+    beats = np.greater(a[:, None], b[None, :]) + 0.5 * np.equal(a[:, None], b[None, :])
+
+    def statistic(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.asarray(((x @ beats) * y).sum(axis=1) / (a.size * b.size))
+
+    return statistic
 
 
 def probability_of_improvement(
-    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray, reps: int = 2000, seed: int = 0
-) -> tuple[float, float, float]:
-    """``(P(X > Y), low, high)``: rliable's probability that a run of X beats a run of Y, with its 95 % CI.
+    x: Sequence[float] | np.ndarray,
+    y: Sequence[float] | np.ndarray,
+    reps: int | None = None,
+    seed: int = BOOTSTRAP_SEED,
+) -> BootstrapInterval:
+    """``P(X > Y)`` (rliable's probability that a run of X beats a run of Y) with its 95 % bootstrap interval.
 
-    Ties count one half (the Mann-Whitney U statistic divided by ``len(x) * len(y)``). With fewer than two
-    runs on either side the interval is ``(nan, nan)``: one draw gives a point, not an interval.
+    Ties count one half (the Mann-Whitney U statistic divided by ``len(x) * len(y)``); runs of X and of Y are
+    resampled independently. With fewer than two runs on either side the interval is ``(nan, nan)``: one
+    draw gives a point, not an interval.
     """
-    from rliable import library
+    a, b = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+    point = improvement_probability(a.reshape(-1, 1), b.reshape(-1, 1))
+    if min(a.size, b.size) < 2:
+        return BootstrapInterval(point, math.nan, math.nan, math.nan)
+    return BootstrapInterval(point, *_bootstrap(_improvement_of_counts(a, b), [a.size, b.size], reps, 0.95, seed))
 
-    pair = [np.asarray(x, np.float64).reshape(-1, 1), np.asarray(y, np.float64).reshape(-1, 1)]
-    if min(len(pair[0]), len(pair[1])) < 2:
-        return improvement_probability(*pair), math.nan, math.nan
-    with _seeded_global_numpy(seed):
-        point, interval = library.get_interval_estimates({"p": pair}, improvement_probability, reps=reps)
-    low, high = np.ravel(interval["p"])
-    return float(point["p"]), float(low), float(high)
+
+def stable_decimals(interval: BootstrapInterval, most: int) -> int:
+    """Decimals (at most ``most``; negative: tens, hundreds, ...) at which the interval's ends print the same
+    anywhere within their Monte-Carlo error.
+
+    Another bootstrap seed moves an end by less than its ``error`` (almost always); at these decimals such
+    a move leaves the printed digits as they are.
+    """
+    if math.isnan(interval.error):
+        return most
+    for decimals in range(most, -10, -1):
+        if all(
+            round(end - interval.error, decimals) == round(end, decimals) == round(end + interval.error, decimals)
+            for end in (interval.low, interval.high)
+        ):
+            return decimals
+    return -10
+
+
+def format_decimals(value: float, decimals: int) -> str:
+    """``value`` rounded to ``decimals`` (negative: to tens, hundreds, ...); ``n/a`` for NaN."""
+    if value is None or math.isnan(value):
+        return "n/a"
+    return f"{round(value, decimals):.{max(decimals, 0)}f}"
 
 
 @dataclass(frozen=True)
@@ -169,7 +373,7 @@ def compare_variants(
     seed_scores: dict[str, np.ndarray],
     new: str = "param",
     baseline: str = "classic",
-    reps: int = 2000,
+    reps: int | None = None,
 ) -> Comparison:
     """Compute the report's statistics.
 
@@ -178,7 +382,7 @@ def compare_variants(
     :param seed_scores: Variant -> one score per training seed (mean test episode reward of its best model)
     :param new: The variant whose improvement is reported
     :param baseline: The variant it is compared with
-    :param reps: Bootstrap repetitions
+    :param reps: Bootstrap repetitions (None: enough for stable digits)
     """
     episode = {v: MeanStd.of(episode_rewards[v]) for v in (new, baseline)}
     step = {v: MeanStd.of(step_rewards[v]) for v in (new, baseline)}

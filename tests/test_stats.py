@@ -1,20 +1,30 @@
 """The comparison statistics against values computed by hand."""
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from sb3_paramact.stats import (
+    BootstrapInterval,
     MeanStd,
     compare_variants,
+    detectable_difference,
+    format_decimals,
+    holm,
     improvement_percent,
     improvement_probability,
     iqm,
     iqm_interval,
+    pooled_sd_interval,
     probability_of_improvement,
+    seeds_needed,
+    stable_decimals,
     t_interval,
+    welch_interval,
     welch_p_value,
+    welch_se_df,
 )
 
 
@@ -39,27 +49,27 @@ def test_iqm_by_hand() -> None:
 
 def test_iqm_interval_contains_point_and_is_reproducible() -> None:
     scores = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
-    point, low, high = iqm_interval(scores, reps=500)
+    point, low, high, _ = iqm_interval(scores, reps=500)
     assert point == pytest.approx(4.5)
     assert low <= point <= high and low >= 1.0 and high <= 8.0
-    assert iqm_interval(scores, reps=500) == (point, low, high)
+    assert iqm_interval(scores, reps=500) == (point, low, high, _)
 
 
 def test_probability_of_improvement_by_hand() -> None:
     # x beats y in 3 of the 4 pairs; one tie counts half: (x=2 vs y=2).
     x, y = [2.0, 3.0], [1.0, 2.0]
-    point, low, high = probability_of_improvement(x, y, reps=200)
+    point, low, high, _ = probability_of_improvement(x, y, reps=200)
     assert point == pytest.approx((1 + 0.5 + 1 + 1) / 4)
     assert 0.0 <= low <= point <= high <= 1.0
     assert probability_of_improvement([5.0, 6.0], [1.0, 2.0], reps=200)[0] == 1.0
 
 
 def test_one_seed_gives_a_point_and_no_interval() -> None:
-    point, low, high = iqm_interval([45.8], reps=200)
+    point, low, high, _ = iqm_interval([45.8], reps=200)
     assert point == 45.8 and math.isnan(low) and math.isnan(high)
-    p, low, high = probability_of_improvement([45.8], [-19.8, 3.0], reps=200)
+    p, low, high, _ = probability_of_improvement([45.8], [-19.8, 3.0], reps=200)
     assert p == 1.0 and math.isnan(low) and math.isnan(high)
-    p, low, high = probability_of_improvement([1.0, 2.0], [0.0, 3.0], reps=200)
+    p, low, high, _ = probability_of_improvement([1.0, 2.0], [0.0, 3.0], reps=200)
     assert p == 0.5 and 0.0 <= low <= high <= 1.0
 
 
@@ -107,17 +117,108 @@ def test_numpy_statistics_equal_rliables_metrics(runs: int) -> None:
         assert improvement_probability(x, x) == 0.5
 
 
-def test_intervals_equal_those_of_rliables_own_metrics() -> None:
-    from rliable import library, metrics
+def test_the_enumerated_bootstrap_is_the_distribution_of_every_resample() -> None:
+    # 4 values: all 4**4 index tuples are equally likely; their IQMs are the bootstrap distribution.
+    scores = np.array([3.0, -1.0, 4.5, 2.0])
+    values = np.sort([iqm(scores[list(i)]) for i in itertools.product(range(4), repeat=4)])
+    point, low, high, error = iqm_interval(scores)
+    assert (point, error) == (iqm(scores), 0.0)
+    assert low == values[math.ceil(0.025 * values.size) - 1] and high == values[math.ceil(0.975 * values.size) - 1]
+    x, y = np.array([2.0, 0.0, 1.0]), np.array([1.0, -1.0, 0.5])
+    draws = [
+        improvement_probability(x[list(i)].reshape(-1, 1), y[list(j)].reshape(-1, 1))
+        for i in itertools.product(range(3), repeat=3)
+        for j in itertools.product(range(3), repeat=3)
+    ]
+    ordered = np.sort(draws)
+    assert probability_of_improvement(x, y)[1:] == (
+        ordered[math.ceil(0.025 * ordered.size) - 1],
+        ordered[math.ceil(0.975 * ordered.size) - 1],
+        0.0,
+    )
 
-    x, y = np.array([3.0, -1.0, 4.5, 2.0, 2.0]), np.array([1.0, 2.0, 0.5, 2.0, -3.0])
-    expected = []
-    for func, data in (
-        (lambda s: np.array([metrics.aggregate_iqm(s)]), {"x": x.reshape(-1, 1)}),
-        (metrics.probability_of_improvement, {"x": [x.reshape(-1, 1), y.reshape(-1, 1)]}),
-    ):
-        np.random.seed(0)
-        point, interval = library.get_interval_estimates(data, func, reps=300)
-        expected.append((float(np.ravel(point["x"])[0]), *map(float, np.ravel(interval["x"]))))
-    assert iqm_interval(x, reps=300) == pytest.approx(expected[0], rel=1e-12)
-    assert probability_of_improvement(x, y, reps=300) == pytest.approx(expected[1], rel=1e-12)
+
+def test_the_monte_carlo_bootstrap_agrees_with_the_enumerated_one_within_its_error() -> None:
+    scores = np.array([191.8, 130.1, 156.7, 186.0, 132.9])
+    exact = iqm_interval(scores)
+    sampled = iqm_interval(scores, reps=50_000, seed=3)
+    assert abs(sampled.low - exact.low) <= sampled.error and abs(sampled.high - exact.high) <= sampled.error
+
+
+def test_printed_bootstrap_digits_do_not_move_between_bootstrap_seeds() -> None:
+    rng = np.random.default_rng(7)
+    for n in (9, 12, 20):  # beyond enumeration: Monte-Carlo bootstraps
+        a, b = rng.normal(150.0, 30.0, n), rng.normal(140.0, 30.0, n)
+        for kind in ("iqm", "p"):
+            first = iqm_interval(a) if kind == "iqm" else probability_of_improvement(a, b)
+            decimals = stable_decimals(first, 2)
+            for seed in (1, 2, 3, 4):
+                again = iqm_interval(a, seed=seed) if kind == "iqm" else probability_of_improvement(a, b, seed=seed)
+                assert abs(again.low - first.low) <= first.error and abs(again.high - first.high) <= first.error
+                assert [round(v, decimals) for v in again[1:3]] == [round(v, decimals) for v in first[1:3]]
+
+
+def test_stable_decimals_drop_the_digits_the_monte_carlo_error_reaches() -> None:
+    assert stable_decimals(BootstrapInterval(1.0, 0.5, 2.0, 0.0), 2) == 2
+    assert stable_decimals(BootstrapInterval(1.0, 0.456, 2.0, 0.004), 2) == 1  # 0.452..0.460: 0.45 or 0.46
+    assert stable_decimals(BootstrapInterval(1.0, 0.46, 2.0, 0.02), 2) == 0  # 0.44..0.48: 0.4 or 0.5
+    assert stable_decimals(BootstrapInterval(1.0, 158.6, 170.0, 0.5), 2) == -1  # 158.1..159.1: 160
+    assert format_decimals(158.6, -1) == "160" and format_decimals(0.456, 2) == "0.46"
+    assert stable_decimals(BootstrapInterval(1.0, math.nan, math.nan, math.nan), 4) == 4
+
+
+def test_welch_interval_by_hand() -> None:
+    from scipy import stats
+
+    a, b = np.array([1.0, 2.0, 3.0, 4.0]), np.array([2.0, 4.0, 6.0, 8.0, 10.0])
+    se, df = welch_se_df(a, b)
+    assert se == pytest.approx(math.sqrt(a.var(ddof=1) / 4 + b.var(ddof=1) / 5))
+    difference, low, high = welch_interval(a, b)
+    half = stats.t.ppf(0.975, df) * se
+    assert (difference, low, high) == pytest.approx((-3.5, -3.5 - half, -3.5 + half))
+    # The interval and the Welch test agree: the 1 - p interval has zero at its end.
+    p = welch_p_value(a, b)
+    assert welch_interval(a, b, 1 - p)[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_detectable_difference_is_exact_for_the_t_statistic() -> None:
+    # At the detectable difference a simulated Welch test of these sds and counts has 80 % power.
+    a, b = np.array([220.3, 154.0, 191.1, 128.2, 155.3]), np.array([191.8, 130.1, 156.7, 186.0, 132.9])
+    detectable = detectable_difference(a, b)
+    se, df = welch_se_df(a, b)
+    assert detectable / se > 1.96 + 0.8416  # larger than the normal approximation
+    from scipy import stats
+
+    critical = stats.t.ppf(0.975, df)
+    t = stats.nct.rvs(df, detectable / se, size=200_000, random_state=0)
+    assert np.mean(np.abs(t) > critical) == pytest.approx(0.8, abs=0.005)
+    assert math.isnan(detectable_difference([1.0], [1.0, 2.0]))
+
+
+def test_seeds_needed_is_the_smallest_count_with_the_power() -> None:
+    from scipy import stats
+
+    def power(n: int, sd: float, difference: float) -> float:
+        critical = stats.t.ppf(0.975, 2 * n - 2)
+        return float(stats.nct.sf(critical, 2 * n - 2, difference / (sd * math.sqrt(2 / n))))
+
+    for sd, difference in ((32.6, 26.4), (41.1, 42.3), (1.0, 3.0)):
+        n = seeds_needed(sd, difference)
+        assert power(n, sd, difference) >= 0.8 > power(n - 1, sd, difference) - 1e-3
+    assert seeds_needed(10.0, -20.0) == seeds_needed(10.0, 20.0)
+
+
+def test_pooled_sd_interval_is_the_chi_square_interval() -> None:
+    from scipy import stats
+
+    a, b = np.array([1.0, 3.0, 2.0, 6.0]), np.array([0.0, 4.0, 2.0])
+    sd, low, high = pooled_sd_interval(a, b)
+    assert sd**2 == pytest.approx((3 * a.var(ddof=1) + 2 * b.var(ddof=1)) / 5)
+    assert low**2 == pytest.approx(5 * sd**2 / stats.chi2.ppf(0.975, 5))
+    assert high**2 == pytest.approx(5 * sd**2 / stats.chi2.ppf(0.025, 5))
+
+
+def test_holm_by_hand() -> None:
+    # Sorted 0.01, 0.03, 0.04: times 3, 2, 1, made monotone; NaN is left out of the family.
+    assert holm([0.04, 0.01, math.nan, 0.03]) == pytest.approx([0.06, 0.03, math.nan, 0.06], nan_ok=True)
+    assert holm([0.5, 0.9]) == [1.0, 1.0]
