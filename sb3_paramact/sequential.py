@@ -29,7 +29,7 @@ NOT_HELD = "not held"
 OPPOSITE = "not held, the opposite direction"
 NOT_DECIDED = "not decided"
 #: Points of the grid on which the recursive integration carries the continuation density.
-_GRID = 801
+_GRID = 401
 
 
 def verdict(low: float, high: float, direction: int, size: float) -> str:

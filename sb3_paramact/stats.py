@@ -359,8 +359,8 @@ class Comparison:
     episode_improvement: float
     step_improvement: float
     seed_scores: dict[str, list[float]]
-    iqm: dict[str, tuple[float, float, float]]
-    probability_of_improvement: tuple[float, float, float]
+    iqm: dict[str, BootstrapInterval]
+    probability_of_improvement: BootstrapInterval
     welch_p: float
 
     def to_dict(self) -> dict[str, Any]:

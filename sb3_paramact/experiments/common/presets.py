@@ -18,7 +18,8 @@ class Preset:
     :param seeds: Training seeds, one model per variant and seed
     :param n_timesteps: Training budget; None takes the registry's budget of each env
     :param eval_episodes: Episodes per evaluation during training (compare) or adaptation (adapt)
-    :param max_steps: Cap on each evaluation and test episode; None: the env's time limit
+    :param max_steps: Cap on each evaluation and test episode; None: 500 in ``compare`` (the paper's test
+        protocol), the env's time limit in ``adapt`` (1000 for an env without one)
     :param overrides: Registry settings replaced for every env (e.g. a smaller network)
     :param env_overrides: Env id -> registry settings replaced for that env only (over ``overrides``),
         e.g. a per-task budget ``{"n_timesteps": 200_000}``
@@ -28,6 +29,7 @@ class Preset:
     :param trials: Test trials of each run's best checkpoint
     :param episodes: Episodes per test trial
     :param eval_freq: Environment steps between two checkpoint evaluations; None: a twentieth of the budget
+        (21 checkpoints with the untrained one at step 0)
 
     Read by ``adapt`` only:
 

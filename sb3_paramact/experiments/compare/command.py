@@ -11,6 +11,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--trials", type=positive_int("--trials"), help="test trials per best model")
     parser.add_argument("--episodes", type=positive_int("--episodes"), help="episodes per test trial")
     parser.add_argument("--eval-freq", type=positive_int("--eval-freq"), help="steps between checkpoint evaluations")
-    parser.add_argument("--bootstrap-reps", type=positive_int("--bootstrap-reps"), default=2000)
+    parser.add_argument(
+        "--bootstrap-reps",
+        type=positive_int("--bootstrap-reps"),
+        help="Monte-Carlo bootstrap repetitions (default: enumerated exactly where the seeds are few, else 50000)",
+    )
+    parser.add_argument(
+        "--until-decided",
+        action="store_true",
+        help="grow each declared claim's pair in rounds of seeds per variant until its verdict is decided or "
+        "its maximum reached (the claims and their looks: sb3_paramact/experiments/compare/claims.py); "
+        "resumes from the finished records",
+    )
     parser.add_argument(
         "--report-only", action="store_true", help="rewrite the report from the finished records; train nothing"
     )
@@ -100,6 +112,34 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
     }
 
 
+def _until_decided(
+    args: argparse.Namespace,
+    preset: Preset,
+    specs: list[RunSpec],
+    store: Any,
+    run: Callable[[list[RunSpec]], str] | None,
+    failed: dict[str, str],
+) -> tuple[list[RunSpec], str]:
+    """Run rounds of the claims' seeds until each is decided or at its maximum (no rounds when ``run`` is
+    None); returns the grid with every finished seed of the claims' pairs, and a summary of the rounds."""
+    from sb3_paramact.experiments.compare.rounds import claim_states, finished_extra_specs, state_line
+
+    variants = tuple(dict.fromkeys(spec.variant for spec in specs))
+    rounds = 0
+    while True:
+        states = claim_states(preset, variants, dict(args.overrides), store)
+        for state in states:
+            print(f"[compare] {state_line(state)}", file=sys.stderr)
+        todo = [spec for state in states for spec in state.next_round()]
+        if run is None or not todo or failed:
+            break
+        run(todo)
+        rounds += 1
+    if not states:
+        print("[compare] --until-decided: no declared claim has its env and pair in this grid", file=sys.stderr)
+    return [*specs, *finished_extra_specs(states, store, specs)], f"; {rounds} rounds of seeds"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the comparison; returns 0 when every run finished, 1 if some failed, 2 on bad input."""
     parser = build_parser()
@@ -127,12 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     command = "sb3-paramact compare " + " ".join(sys.argv[1:] if argv is None else argv)
     store = open_store(out_dir)
     failed: dict[str, str] = {}
-    if args.report_only:
-        done = sum(store.is_done(spec.run_id) for spec in specs)
-        counts = f"report only: {done} of {len(specs)} runs finished"
-    else:
+
+    def run(todo: list[RunSpec]) -> str:
         result = run_tasks(
-            [CompareTask(spec, command) for spec in specs],
+            [CompareTask(spec, command) for spec in todo],
             execute_task,
             store,
             label="compare",
@@ -141,8 +179,17 @@ def main(argv: list[str] | None = None) -> int:
             ray_address=args.ray_address,
             on_output=finished_line,
         )
-        failed = result.failed
-        counts = summary_counts(result.finished, result.skipped, list(result.failed))
+        failed.update(result.failed)
+        return summary_counts(result.finished, result.skipped, list(result.failed))
+
+    if args.report_only:
+        done = sum(store.is_done(spec.run_id) for spec in specs)
+        counts = f"report only: {done} of {len(specs)} runs finished"
+    else:
+        counts = run(specs)
+    if args.until_decided:
+        specs, rounds = _until_decided(args, preset, specs, store, None if args.report_only else run, failed)
+        counts += rounds
     header = _header(args, preset, command, time.time() - start)
     report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)

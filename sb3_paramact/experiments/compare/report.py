@@ -32,20 +32,23 @@ from sb3_paramact.experiments.compare.figures import (
     training_figure,
 )
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.experiments.compare.verdicts import DIGITS, judge, verdicts_section
 from sb3_paramact.stats import (
+    BootstrapInterval,
     MeanStd,
     compare_variants,
+    detectable_difference,
+    format_decimals,
     iqm_interval,
     probability_of_improvement,
+    stable_decimals,
     t_interval,
+    welch_interval,
     welch_p_value,
 )
 
 #: Smoothness measures of the test episodes (lower is smoother), with their report names.
 SMOOTHNESS = {"caps_sm": "CAPS smoothness Sm", "mean_abs_delta": "mean abs action change per step"}
-#: The power and level at which the report states the smallest difference its seeds could detect.
-POWER_Z = 0.8416  # z of 80 % power
-LEVEL_Z = 1.9600  # z of a two-sided 5 % test
 EPISODE_COLUMNS = (
     "run_id",
     "env_id",
@@ -105,7 +108,7 @@ def training_budget(runs: Sequence[dict[str, Any]]) -> str:
     return "; ".join(budgets)
 
 
-def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int = 2000) -> dict[str, Any]:
+def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int | None = None) -> dict[str, Any]:
     """The numbers of one environment's section of the report."""
     summary: dict[str, Any] = {"variants": {}}
     runs: list[dict[str, Any]]
@@ -147,47 +150,20 @@ def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int = 2000)
     return summary
 
 
-def _pair(new: dict[str, Any], base: dict[str, Any], reps: int) -> dict[str, Any]:
+def _pair(new: dict[str, Any], base: dict[str, Any], reps: int | None) -> dict[str, Any]:
     """Per-seed statistics of ``new`` against ``base``: reward (higher is better), smoothness (lower is better)."""
     out: dict[str, Any] = {}
     for key, sign in (("seed_scores", 1.0), *((f"seed_{k}", -1.0) for k in SMOOTHNESS)):
         a, b = np.asarray(new[key], np.float64), np.asarray(base[key], np.float64)
-        p_better = probability_of_improvement(sign * a, sign * b, reps=reps)
         out[key] = {
             "iqm": [iqm_interval(a, reps=reps), iqm_interval(b, reps=reps)],
-            "probability_better": p_better,
+            "probability_better": probability_of_improvement(sign * a, sign * b, reps=reps),
             "welch_p": welch_p_value(a, b),
             "mean_difference": float(a.mean() - b.mean()),
+            "difference_interval": list(welch_interval(a, b)) if min(a.size, b.size) >= 2 else [math.nan] * 3,
             "detectable_difference": detectable_difference(a, b),
         }
     return out
-
-
-def detectable_difference(a: np.ndarray, b: np.ndarray) -> float:
-    """The smallest difference of means these seeds detect with 80 % power at the 5 % level (normal approx.)."""
-    if a.size < 2 or b.size < 2:
-        return math.nan
-    return float((LEVEL_Z + POWER_Z) * math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size))
-
-
-def seeds_needed(a: np.ndarray, b: np.ndarray, difference: float) -> float:
-    """Seeds per variant to detect ``difference`` with 80 % power at the 5 % level, from these seeds' spread."""
-    if a.size < 2 or b.size < 2 or difference == 0:
-        return math.nan
-    pooled = (a.var(ddof=1) + b.var(ddof=1)) / 2
-    return float(math.ceil(2 * (LEVEL_Z + POWER_Z) ** 2 * pooled / difference**2))
-
-
-def verdict(pair: dict[str, Any], what: str, higher_is_better: bool, n_seeds: int, digits: int = 2) -> str:
-    """``held``, ``not held`` or ``not decided``: a Welch test at the 5 % level on the per-seed scores."""
-    p, diff, detectable = pair["welch_p"], pair["mean_difference"], pair["detectable_difference"]
-    better = diff > 0 if higher_is_better else diff < 0
-    if not math.isnan(p) and p < 0.05:
-        return f"{what}: {'held' if better else 'not held (the opposite is significant)'} (Welch p = {_fmt(p, 4)})"
-    return (
-        f"{what}: not decided at {n_seeds} seeds (Welch p = {_fmt(p, 4)}); these seeds detect a difference of "
-        f"about {_fmt(detectable, digits)} or more (80 % power, 5 % level)"
-    )
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -200,6 +176,13 @@ def _mean_std(stats: dict[str, float], digits: int = 2) -> str:
 
 def _interval(point: float, low: float, high: float, digits: int = 2) -> str:
     return f"{_fmt(point, digits)} [{_fmt(low, digits)}, {_fmt(high, digits)}]"
+
+
+def _bootstrap(interval: Sequence[float], most: int = 2) -> str:
+    """A bootstrap interval printed to the decimals its Monte-Carlo error leaves stable."""
+    point, low, high, error = interval
+    decimals = stable_decimals(BootstrapInterval(point, low, high, error), most)
+    return f"{format_decimals(point, decimals)} [{format_decimals(low, decimals)}, {format_decimals(high, decimals)}]"
 
 
 def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> list[str]:
@@ -239,18 +222,17 @@ def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
     row("per-seed mean test reward", [", ".join(_fmt(s, 1) for s in variants[v]["seed_scores"]) for v in present])
     comparison = summary.get("comparison")
     if comparison:
-        row("IQM of per-seed scores [95 % CI]", [_interval(*variants[v]["iqm"]) for v in present])
+        row("IQM of per-seed scores [95 % CI]", [_bootstrap(variants[v]["iqm"]) for v in present])
     row("CAPS smoothness Sm (lower is smoother)", [_mean_std(variants[v]["caps_sm"], 4) for v in present])
     row("mean abs action change per step", [_mean_std(variants[v]["mean_abs_delta"], 4) for v in present])
     row("best checkpoint step per seed", [", ".join(map(str, variants[v]["best_timestep"])) for v in present])
     lines.append("")
     if comparison:
-        p_low, p_high = comparison["probability_of_improvement"][1:]
         lines += [
-            f"- Probability of improvement P(param > classic) over seeds: "
-            f"{_fmt(comparison['probability_of_improvement'][0])} [95 % CI {_fmt(p_low)}, {_fmt(p_high)}]",
+            f"- Probability of improvement P(param > classic) over seeds [95 % CI]: "
+            f"{_bootstrap(comparison['probability_of_improvement'])}",
             f"- Welch t-test on the per-seed scores (n = {variants[NEW]['runs']} vs {variants[BASELINE]['runs']}): "
-            f"p = {_fmt(comparison['welch_p'], 4)}",
+            f"p = {_fmt(comparison['welch_p'], 4)} (unadjusted; the verdicts above rest on the declared claims)",
             f"- Improvement of param over classic: episode reward {_fmt(comparison['episode_improvement'])} %, "
             f"step reward {_fmt(comparison['step_improvement'])} %",
             "",
@@ -269,36 +251,34 @@ def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
 
 
 def _pairs_section(summary: dict[str, Any]) -> list[str]:
-    """Per-seed statistics of every pair that ran: reward and both smoothness measures, with verdicts."""
+    """Per-seed statistics of every pair that ran: reward and both smoothness measures, primary or secondary."""
     pairs = summary.get("comparisons") or {}
     if not pairs:
         return []
     lines = [
         "Per-seed statistics of each pair (one score per training seed: the mean over its best model's test "
         "episodes; IQM with 95 % bootstrap CI; P(better) is the probability that a seed of the first variant "
-        "beats one of the second, higher reward or lower smoothness measure, with its 95 % CI):",
+        "beats one of the second, higher reward or lower smoothness measure, with its 95 % CI; the difference "
+        "is first minus second with its 95 % Welch t interval; Holm p is the Welch p adjusted over the "
+        "report's secondary tests):",
         "",
-        "| pair | measure | IQM first [95 % CI] | IQM second [95 % CI] | P(first better) [95 % CI] | Welch p |",
-        "|---|---|---|---|---|---|",
+        "| pair | measure | IQM first [95 % CI] | IQM second [95 % CI] | P(first better) [95 % CI] | "
+        "difference [95 % CI] | Welch p | Holm p |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     names = {"seed_scores": "test reward", **{f"seed_{k}": name for k, name in SMOOTHNESS.items()}}
     for title, pair in pairs.items():
         for key, name in names.items():
             stats = pair[key]
-            digits = 2 if key == "seed_scores" else 4
-            (first, second), p = stats["iqm"], stats["probability_better"]
+            digits = DIGITS[key]
+            first, second = stats["iqm"]
+            holm = "primary" if stats.get("role") == "primary" else _fmt(stats.get("holm_p", math.nan), 4)
+            difference, low, high = stats["difference_interval"]
             lines.append(
-                f"| {title} | {name} | {_interval(first[0], first[1], first[2], digits)} | "
-                f"{_interval(second[0], second[1], second[2], digits)} | "
-                f"{_interval(*p)} | {_fmt(stats['welch_p'], 4)} |"
+                f"| {title} | {name} | {_bootstrap(first, digits)} | {_bootstrap(second, digits)} | "
+                f"{_bootstrap(stats['probability_better'])} | {_interval(difference, low, high, digits)} | "
+                f"{_fmt(stats['welch_p'], 4)} | {holm} |"
             )
-    lines.append("")
-    for title, pair in pairs.items():
-        first = title.split(" vs ")[0]
-        n = summary["variants"][first]["runs"]
-        lines.append(f"- {title}: " + verdict(pair["seed_scores"], "higher reward", True, n))
-        for key, name in SMOOTHNESS.items():
-            lines.append(f"- {title}: " + verdict(pair[f"seed_{key}"], f"lower {name}", False, n, digits=4))
     return [*lines, ""]
 
 
@@ -317,7 +297,7 @@ def write_report(
     out_dir: Path,
     specs: Sequence[RunSpec],
     header: dict[str, Any],
-    reps: int = 2000,
+    reps: int | None = None,
     report_dir: Path | None = None,
 ) -> Path:
     """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``report.md`` and ``figures/`` for the grid.
@@ -325,7 +305,7 @@ def write_report(
     :param out_dir: The comparison's output folder (its records and run files)
     :param specs: The grid; runs without a finished record are listed as missing
     :param header: Command, preset and settings to state at the top of the report
-    :param reps: Bootstrap repetitions
+    :param reps: Bootstrap repetitions (None: enumerated where few, else 50 000)
     :param report_dir: Where the report's files go (default ``out_dir``), so that two grids over one
         folder's runs (e.g. the paper's pair and the same runs beside CAPS) keep a report each
     :return: The path of ``report.md``
@@ -346,6 +326,7 @@ def write_report(
 
     grouped = _by_env_variant(records)
     summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
+    judge(summaries)
     atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
 
     for env, by_variant in grouped.items():
@@ -371,9 +352,12 @@ def write_report(
         "episode reward divided by episode length. Mean ± std over all test episodes of all seeds (the "
         "paper's Tables 1 and 2). IQM, probability of improvement and the Welch test use one score per "
         "training seed (its best model's mean test reward), the unit that is independent. Smoothness is "
-        "measured on the actions scaled to [-1, 1], per test episode.",
+        "measured on the actions scaled to [-1, 1], per test episode. A bootstrap interval is printed to the "
+        "digits its Monte-Carlo error leaves unchanged under another bootstrap seed (the bootstrap is "
+        "enumerated exactly where the seeds are few).",
         "",
     ]
+    lines += verdicts_section(summaries)
     if summaries:
         lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries)
         lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)

@@ -1,0 +1,174 @@
+"""The report's verdicts: each declared claim judged by its looks, every other test secondary (Holm-adjusted)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from typing import Any
+
+from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, MEASURES, Claim, claim_for
+from sb3_paramact.sequential import NOT_DECIDED, finished, looks_of
+from sb3_paramact.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed, welch_interval
+
+#: Decimals of each measure's differences.
+DIGITS = {"seed_scores": 2, "seed_caps_sm": 4, "seed_mean_abs_delta": 4}
+
+RULE = (
+    "**Rule.** Each claim is declared in `sb3_paramact/experiments/compare/claims.py` before its seeds run: one "
+    "primary measure (one score per training seed), a direction and a size. Its verdict reads the interval of "
+    "the difference (first variant minus second, in the measure's units; a Welch t interval of the per-seed "
+    "scores): **held** when it excludes zero in the claimed direction (*held, smaller than claimed* when it "
+    "also excludes the claimed size; *held, at least the claimed size* when it lies beyond it), **not held** "
+    "when it excludes the claimed size, so that the claimed effect is ruled out at this budget (*not held, "
+    "the opposite direction* when it lies wholly on the other side of zero), **not decided** otherwise. The "
+    "interval is a repeated confidence interval over the claim's planned looks (after every round of seeds "
+    "per variant, up to its maximum): Lan-DeMets O'Brien-Fleming-type spending of the claim's level over the "
+    "looks gives each look's boundary, its interval has that boundary's nominal confidence, and the claim is "
+    "judged at the first look that decides. The report's claims share a family-wise level of "
+    f"{100 * FAMILY_LEVEL:g} % (Bonferroni: each claim gets the family's level divided by the number of claims), so "
+    "the chance that any verdict here is false is at most that level, half of it in each direction. Every "
+    "other test in the report is secondary: its Welch p is Holm-adjusted over all the secondary tests, and "
+    "no verdict is drawn from it."
+)
+
+
+def _claims(summaries: dict[str, dict[str, Any]]) -> list[tuple[str, Claim]]:
+    found = []
+    for env, summary in summaries.items():
+        for title in summary.get("comparisons") or {}:
+            claim = claim_for(env, *title.split(" vs "))
+            if claim is not None:
+                found.append((env, claim))
+    return found
+
+
+def judge(summaries: dict[str, dict[str, Any]]) -> None:
+    """Add each declared claim's looks and verdict (``claims``), and mark every pair's measure as its primary
+    test or a secondary one with its Holm-adjusted p (``role``, ``holm_p``), in place."""
+    found = _claims(summaries)
+    for env, claim in found:
+        new = summaries[env]["variants"][claim.new][claim.measure]
+        base = summaries[env]["variants"][claim.baseline][claim.measure]
+        design = claim.design(FAMILY_LEVEL / len(found))
+        looks = looks_of(design, claim.direction, claim.size, new, base)
+        sd = pooled_sd_interval(new, base)
+        plan = design.plan(claim.size, sd[0]) if sd[0] > 0 else None
+        summaries[env].setdefault("claims", {})[claim.pair] = {
+            **asdict(claim),
+            "level": design.level,
+            "planned_looks": list(design.looks),
+            "bounds": list(design.bounds),
+            "nominal_levels": list(design.nominal_levels),
+            "looks": [asdict(look) for look in looks],
+            "verdict": looks[-1].verdict if looks else NOT_DECIDED,
+            "finished": finished(design, looks),
+            "detectable_difference": detectable_difference(new, base),
+            "plain_interval": dict(zip(("difference", "low", "high"), welch_interval(new, base)), n=len(new)),
+            "pooled_sd": list(sd),
+            "seeds_needed": [seeds_needed(s, claim.size) if not math.isnan(s) else math.nan for s in sd],
+            "plan": plan,
+        }
+        summaries[env]["comparisons"][claim.pair][claim.measure]["role"] = "primary"
+    secondary = [
+        stats
+        for summary in summaries.values()
+        for pair in (summary.get("comparisons") or {}).values()
+        for stats in pair.values()
+        if stats.get("role") != "primary"
+    ]
+    for stats, adjusted in zip(secondary, holm([s["welch_p"] for s in secondary])):
+        stats["role"], stats["holm_p"] = "secondary", adjusted
+
+
+def _num(value: float, digits: int) -> str:
+    return "n/a" if value is None or math.isnan(value) else f"{value:+.{digits}f}"
+
+
+def _confidence(level: float) -> str:
+    """``1 - level`` as a percentage, with the digits that tell it from 100 %."""
+    digits = max(0, math.ceil(-math.log10(100 * level)) + 1) if level > 0 else 0
+    return f"{100 * (1 - level):.{digits}f} %"
+
+
+def verdicts_section(summaries: dict[str, dict[str, Any]]) -> list[str]:
+    """The report's verdicts: the rule, one line per claim, and each claim's looks."""
+    claims = [(env, title, entry) for env, s in summaries.items() for title, entry in (s.get("claims") or {}).items()]
+    if not claims:
+        return [
+            "No claim is declared for the pairs of this report: every test below is secondary (Holm-adjusted "
+            "Welch p over them all), and no verdict is drawn.",
+            "",
+        ]
+    lines = [
+        "## Verdicts on the declared claims",
+        "",
+        RULE,
+        "",
+        "| env | pair | primary measure | claimed difference | seeds per variant (look) | difference [interval] "
+        "| verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for env, title, entry in claims:
+        digits, looks = DIGITS[entry["measure"]], entry["looks"]
+        if looks:
+            last = looks[-1]
+            where = f"{last['n']} (look {len(looks)} of {len(entry['planned_looks'])})"
+            interval = f"{_num(last['difference'], digits)} [{_num(last['low'], digits)}, {_num(last['high'], digits)}]"
+        else:
+            where, interval = f"no look yet (the first is at {entry['planned_looks'][0]})", "n/a"
+        at_last = entry["finished"] and entry["verdict"] == NOT_DECIDED
+        verdict = entry["verdict"] + (" at the last look" if at_last else "")
+        lines.append(
+            f"| `{env}` | {title} | {MEASURES[entry['measure']]} | {_num(entry['direction'] * entry['size'], digits)} "
+            f"| {where} | {interval} | **{verdict}** |"
+        )
+    lines.append("")
+    for env, title, entry in claims:
+        lines += _claim_detail(env, title, entry)
+    return lines
+
+
+def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
+    digits = DIGITS[entry["measure"]]
+    lines = [
+        f"### `{env}`, {title}: {MEASURES[entry['measure']]}",
+        "",
+        f"Claimed difference {_num(entry['direction'] * entry['size'], digits)} ({entry['source']}); looks at "
+        f"{', '.join(map(str, entry['planned_looks']))} seeds per variant, two-sided level "
+        f"{entry['level']:.4g} over all of them.",
+        "",
+        "| look | seeds per variant | boundary z | interval confidence | difference [interval] | decision |",
+        "|---|---|---|---|---|---|",
+    ]
+    reached = {look["n"]: look for look in entry["looks"]}
+    for k, (n, bound, nominal) in enumerate(zip(entry["planned_looks"], entry["bounds"], entry["nominal_levels"])):
+        look = reached.get(n)
+        if look:
+            interval = f"{_num(look['difference'], digits)} [{_num(look['low'], digits)}, {_num(look['high'], digits)}]"
+            decision = look["verdict"]
+        else:
+            interval, decision = "", "stopped before" if entry["finished"] else "not reached"
+        lines.append(f"| {k + 1} | {n} | {bound:.3f} | {_confidence(nominal)} | {interval} | {decision} |")
+    sd, sd_low, sd_high = entry["pooled_sd"]
+    needed, plain = entry["seeds_needed"], entry["plain_interval"]
+    lines += [
+        "",
+        f"- The plain 95 % Welch interval at all {plain['n']} seeds per variant, for reading only (the verdict "
+        f"rests on the looks above): {_num(plain['difference'], digits)} [{_num(plain['low'], digits)}, "
+        f"{_num(plain['high'], digits)}].",
+        f"- These seeds detect (80 % power, a two-sided 5 % Welch test, exact: noncentral t) a difference of "
+        f"{_num(entry['detectable_difference'], digits).lstrip('+')} or more. Seed-to-seed sd (pooled) "
+        f"{sd:.{digits}f} [95 % CI {sd_low:.{digits}f}, {sd_high:.{digits}f}]: a fixed-size test "
+        f"would need {needed[0]} seeds per variant for the claimed size ({needed[1]} to {needed[2]} over the "
+        f"sd's interval)."
+        if not math.isnan(sd)
+        else "- Too few seeds for a spread.",
+    ]
+    plan = entry["plan"]
+    if plan:
+        lines.append(
+            f"- The design's plan at that sd (normal theory): P(held) {plan['held_at_size']:.2f} if the true "
+            f"difference is the claimed one, P(not held) {plan['not_held_at_zero']:.2f} if it is zero; false "
+            f"verdicts {plan['not_held_at_size']:.3f} and {plan['held_at_zero']:.3f}."
+        )
+    return [*lines, ""]
