@@ -76,7 +76,8 @@ class _Continuation:
         sd = math.sqrt(t - self.time)
         kernel = scipy_stats.norm.pdf((grid[:, None] - self.grid[None, :] - self.drift * (t - self.time)) / sd) / sd
         weights = np.full(grid.size, (grid[1] - grid[0]) if grid.size > 1 else 0.0)
-        weights[[0, -1]] /= 2
+        if grid.size:  # no grid when the boundaries cross: every path has left
+            weights[[0, -1]] /= 2
         self.grid, self.mass, self.time = grid, (kernel @ self.mass) * weights, t
 
 

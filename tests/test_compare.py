@@ -296,10 +296,41 @@ def test_the_field_s_variants_run_beside_the_paper_s_pair(tmp_path: Path) -> Non
     report = (tmp_path / "report.md").read_text()
     for line in ("| param-caps vs classic | test reward |", "| mlp-caps vs mlp", "param + CAPS", "SB3 MlpPolicy"):
         assert (line in report) == (line != "| mlp-caps vs mlp"), line
-    assert "param-caps vs classic: lower CAPS smoothness Sm" in report
+    assert "| param-caps vs classic | CAPS smoothness Sm |" in report
+    assert "No claim is declared for the pairs of this report" in report  # no param vs classic here
     summary = json.loads((tmp_path / "summary.json").read_text())["Pendulum-v1"]
     pair = summary["comparisons"]["param-caps vs classic"]["seed_caps_sm"]
     assert 0.0 <= pair["probability_better"][0] <= 1.0
+    assert pair["role"] == "secondary" and pair["holm_p"] >= pair["welch_p"]
+
+
+def test_until_decided_grows_the_claim_s_pair_a_round_at_a_time_and_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sb3_paramact.experiments.compare import claims
+
+    # A Pendulum claim no 3 seeds can decide: looks at 2 and 3 seeds per variant.
+    claim = claims.Claim(
+        "Pendulum-v1", "param", "classic", "seed_scores", 1, 1e-6, "test", first=2, round=1, max_seeds=3
+    )
+    monkeypatch.setattr(claims, "CLAIMS", (claim,))
+    argv = [*TINY, "--n-timesteps", "200", "--workers", "1", "--out", str(tmp_path)]
+    argv[argv.index("--seeds") + 1] = "0,1"
+    assert main([*argv, "--until-decided"]) == 0
+    records = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert sorted((r["config"]["variant"], r["config"]["seed"]) for r in records) == [
+        (v, s) for v in ("classic", "param") for s in (0, 1, 2)
+    ]
+    err = capsys.readouterr().err
+    assert "2 seeds finished, look at 2 seeds per variant: not decided; next round" in err
+    assert "3 seeds finished, look at 3 seeds per variant" in err and "1 rounds of seeds" in err
+    report = (tmp_path / "report.md").read_text()
+    assert "| 2 | 3 |" in report and "finished runs: 6 of 6" in report
+    # A new sitting trains nothing more, and a rebuild without the option reports the preset's seeds only.
+    assert main([*argv, "--until-decided"]) == 0
+    assert "0 runs to do, 4 already finished" in capsys.readouterr().err
+    assert main([*argv, "--until-decided", "--report-only"]) == 0
+    assert (tmp_path / "report.md").read_text().splitlines()[12:] == report.splitlines()[12:]
 
 
 @pytest.mark.parametrize("algo", ["sac", "tqc"])

@@ -112,3 +112,9 @@ def test_false_verdicts_stay_at_the_nominal_level_and_power_matches_the_plan(cla
         assert false_rate <= design.level / 2 + tolerance, (true, false_rate)
         planned = plan["held_at_size"] if true else plan["not_held_at_zero"]
         assert power == pytest.approx(planned, abs=0.04), (true, power, planned)
+
+
+def test_the_plan_of_an_effect_no_look_can_miss() -> None:
+    # The boundaries cross at a look (every path decides there): the integration must end cleanly.
+    plan = Design(5, 5, 30).plan(100.0, 1.0)
+    assert plan["held_at_size"] == pytest.approx(1.0) and plan["held_at_zero"] < 1e-5

@@ -182,14 +182,13 @@ def main(argv: list[str] | None = None) -> int:
         failed.update(result.failed)
         return summary_counts(result.finished, result.skipped, list(result.failed))
 
-    if args.report_only:
-        done = sum(store.is_done(spec.run_id) for spec in specs)
-        counts = f"report only: {done} of {len(specs)} runs finished"
-    else:
-        counts = run(specs)
+    counts = "" if args.report_only else run(specs)
     if args.until_decided:
         specs, rounds = _until_decided(args, preset, specs, store, None if args.report_only else run, failed)
         counts += rounds
+    if args.report_only:
+        done = sum(store.is_done(spec.run_id) for spec in specs)
+        counts = f"report only: {done} of {len(specs)} runs finished"
     header = _header(args, preset, command, time.time() - start)
     report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
