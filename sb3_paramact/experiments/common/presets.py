@@ -19,7 +19,8 @@ class Preset:
     :param seeds: Training seeds, one model per variant and seed
     :param n_timesteps: Training budget; None takes the registry's budget of each env
     :param eval_episodes: Episodes per evaluation during training (compare) or adaptation (adapt)
-    :param max_steps: Cap on each evaluation and test episode; None: the env's time limit
+    :param max_steps: Cap on each evaluation and test episode; None: 500 in ``compare`` (the paper's test
+        protocol), the env's time limit in ``adapt`` (1000 for an env without one)
     :param train_episode_steps: Cap on each *training* episode, a time limit (SB3 bootstraps through the
         cut, it is not a terminal state); None: the env's own limit. The paper trains with 200-step episodes.
     :param overrides: Registry settings replaced for every env (e.g. a smaller network)
@@ -31,6 +32,7 @@ class Preset:
     :param trials: Test trials of each run's best checkpoint
     :param episodes: Episodes per test trial
     :param eval_freq: Environment steps between two checkpoint evaluations; None: a twentieth of the budget
+        (21 checkpoints with the untrained one at step 0)
 
     Read by ``adapt`` only:
 
