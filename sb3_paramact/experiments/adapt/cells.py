@@ -8,7 +8,6 @@ worker needs no shared disk.
 
 from __future__ import annotations
 
-import tempfile
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -26,6 +25,7 @@ from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import RunStore, make_record
+from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.finetune import freeze_trunk, trainable_parameter_counts, trunk_parameters
 from sb3_paramact.registry import ALGO_CLASSES, build_model, make_action_noise
 from sb3_paramact.wrappers import ActuatorResponseWrapper
@@ -123,21 +123,21 @@ def execute_pretrain(task: PretrainTask, reporter: StepReporter) -> RunOutput:
     config, settings = task.config, task.config["settings"][task.variant]
     th.manual_seed(task.seed)
     env = DummyVecEnv([lambda: _env(config, changed=False) for _ in range(int(settings.get("n_envs", 1)))])
-    model = build_model(config["algo"], env, settings, seed=task.seed)
-    start = time.perf_counter()
-    model.learn(settings["n_timesteps"], callback=StepReportCallback(reporter, task.total_steps))
-    seconds = time.perf_counter() - start
-    with tempfile.TemporaryDirectory() as tmp:
-        model.save(Path(tmp) / "model.zip")
-        content = (Path(tmp) / "model.zip").read_bytes()
+    with scratch_folder() as tmp:
+        model = build_model(config["algo"], env, settings, seed=task.seed)
+        start = time.perf_counter()
+        model.learn(settings["n_timesteps"], callback=StepReportCallback(reporter, task.total_steps))
+        seconds = time.perf_counter() - start
+        model.save(tmp / "model.zip")
+        content = (tmp / "model.zip").read_bytes()
     relative = model_path(task.variant, task.seed)
     return _record(task, PRETRAIN, {"model_file": relative, "train_seconds": seconds}, {relative: content})
 
 
 def execute_cell(task: CellTask, reporter: StepReporter) -> RunOutput:
     """Run one cell on a copy of its model."""
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "model.zip"
+    with scratch_folder() as tmp:
+        path = tmp / "model.zip"
         path.write_bytes(task.model)
         if task.arm == "baseline":
             model = ALGO_CLASSES[task.config["algo"]].load(path, device="cpu")

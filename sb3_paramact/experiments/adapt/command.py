@@ -42,7 +42,13 @@ from sb3_paramact.experiments.adapt.cells import (
 from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
-from sb3_paramact.experiments.common.backends import GridResult, run_tasks
+from sb3_paramact.experiments.common.backends import (
+    GRID_STOPS,
+    GridResult,
+    interruptible,
+    run_tasks,
+    stop_message,
+)
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
 from sb3_paramact.experiments.common.records import atomic_write_text
 from sb3_paramact.policies import VARIANTS
@@ -174,8 +180,8 @@ def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str
     if failed:
         return 1
     rows = result_rows(config, store)
-    write_csv(out / "results.csv", rows)
     table = summary_table(config, rows, store.records())
+    write_csv(out / "results.csv", rows)
     atomic_write_text(out / "summary.md", table + "\n")
     plot_curves(config, rows, out / "adapt.png")
     print(table)
@@ -194,7 +200,13 @@ def main(argv: list[str] | None = None) -> int:
         check_resumable(config, out)
     except (ValueError, TypeError) as error:
         parser.error(str(error))
-    return run_experiment(config, out, args.workers or os.cpu_count() or 1, args.backend, args.ray_address)
+    try:
+        with interruptible():
+            return run_experiment(config, out, args.workers or os.cpu_count() or 1, args.backend, args.ray_address)
+    except GRID_STOPS as error:
+        line, code = stop_message("adapt", error)
+        print(line, file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

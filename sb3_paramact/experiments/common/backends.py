@@ -5,20 +5,26 @@ it in a worker and returns a :class:`RunOutput` (it must not raise). Workers han
 bytes, so the same code serves Ray workers that do not share the driver's disk. Only the driver writes to
 the output folder, each file atomically and the run's record last (see :class:`RunStore`), so a kill at
 any moment leaves no half-written result, and a run counts as finished exactly when its record verifies.
+Local workers end with their driver (:mod:`~sb3_paramact.experiments.common.pool`), and runs keep their
+temporary files in folders that go away however they end (:mod:`~sb3_paramact.experiments.common.scratch`).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
-import multiprocessing
+import contextlib
 import os
 import queue
+import signal
 import sys
+import threading
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+from sb3_paramact.experiments.common import scratch
+from sb3_paramact.experiments.common.pool import run_pool
 from sb3_paramact.experiments.common.progress import Progress, StepReporter, StepSink
 from sb3_paramact.experiments.common.records import RunStore, atomic_write_text
 
@@ -54,6 +60,51 @@ class RunOutput:
 
 
 Execute = Callable[[Any, StepReporter], RunOutput]
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP reached the driver; raised where it was, so that every ``finally`` runs.
+
+    :param signum: The signal
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """Turn SIGTERM and SIGHUP into :class:`Interrupted` while the block runs (in the main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise Interrupted(signum)
+
+    names = [name for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)]
+    previous = {name: signal.signal(getattr(signal, name), interrupt) for name in names}
+    try:
+        yield
+    finally:
+        for name, handler in previous.items():
+            signal.signal(getattr(signal, name), handler)
+
+
+#: What stops a grid early, each told in one line by :func:`stop_message`.
+GRID_STOPS: tuple[type[BaseException], ...] = (KeyboardInterrupt,)
+
+
+def stop_message(label: str, error: BaseException) -> tuple[str, int]:
+    """The line to print and the exit code for a grid stopped by ``error`` (one of :data:`GRID_STOPS`).
+
+    :param label: The command (``compare``, ``adapt``)
+    :param error: What stopped it
+    """
+    kept = "finished runs kept; rerun to resume"
+    signum = getattr(error, "signum", signal.SIGINT)
+    return f"[{label}] interrupted ({signal.Signals(signum).name}): {kept}", 128 + signum
 
 
 @dataclass
@@ -98,7 +149,9 @@ def _single_threaded_env() -> None:
         os.environ.setdefault(name, "1")
 
 
-def _run_inline(tasks: Sequence[Any], execute: Execute, progress: Progress) -> Iterator[RunOutput]:
+def _run_inline(
+    next_task: Callable[[], Any | None], execute: Execute, progress: Progress
+) -> Generator[RunOutput, None, None]:
     sink: queue.Queue[Any] = queue.Queue()
 
     class Forward:
@@ -107,34 +160,14 @@ def _run_inline(tasks: Sequence[Any], execute: Execute, progress: Progress) -> I
             _drain(sink, progress)
             progress.refresh()
 
-    for task in tasks:
+    while (task := next_task()) is not None:
         progress.step(task.run_id, 0, task.total_steps)
         yield safe_execute(execute, task, Forward())
 
 
-def _run_pool(tasks: Sequence[Any], execute: Execute, workers: int, progress: Progress) -> Iterator[RunOutput]:
-    context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager:
-        sink = manager.Queue()
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = {pool.submit(safe_execute, execute, task, sink): task for task in tasks}
-            pending = set(futures)
-            try:
-                while pending:
-                    done, pending = concurrent.futures.wait(
-                        pending, timeout=REFRESH_SECONDS, return_when=concurrent.futures.FIRST_COMPLETED
-                    )
-                    _drain(sink, progress)
-                    progress.refresh()
-                    for future in done:
-                        yield future.result()
-            except BaseException:
-                for future in pending:
-                    future.cancel()
-                raise
-
-
-def _run_ray(tasks: Sequence[Any], execute: Execute, address: str | None, progress: Progress) -> Iterator[RunOutput]:
+def _run_ray(
+    next_task: Callable[[], Any | None], execute: Execute, address: str | None, progress: Progress
+) -> Generator[RunOutput, None, None]:
     try:
         import ray
         from ray.util.queue import Queue as RayQueue
@@ -146,7 +179,7 @@ def _run_ray(tasks: Sequence[Any], execute: Execute, address: str | None, progre
     try:
         sink = RayQueue(maxsize=10_000)
         remote = ray.remote(num_cpus=1)(safe_execute)
-        pending = [remote.remote(execute, task, sink) for task in tasks]
+        pending = [remote.remote(execute, task, sink) for task in iter(next_task, None)]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=REFRESH_SECONDS)
             _drain(sink, progress)
@@ -199,31 +232,52 @@ def run_tasks(
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     progress = Progress(label, {}, stream)
+    scratch.sweep()
     result = pending_tasks(tasks, store, progress.message)
     todo = [task for task in tasks if task.run_id not in result.skipped]
     progress.steps = {task.run_id: int(task.total_steps) for task in todo}
     progress.message(f"{len(todo)} runs to do, {len(result.skipped)} already finished in {store.root}")
     _single_threaded_env()
-    if backend == "ray":
-        outputs = _run_ray(todo, execute, ray_address, progress)
-    elif workers == 1:
-        outputs = _run_inline(todo, execute, progress)
-    else:
-        outputs = _run_pool(todo, execute, workers, progress)
+    remaining = iter(todo)
     errors = store.root / "errors"
     try:
-        for output in outputs:
-            if output.record is None:
-                atomic_write_text(errors / f"{output.run_id}.txt", output.error or "unknown error")
-                result.failed[output.run_id] = output.error or ""
-                last = (output.error or "").strip().splitlines()[-1:] or ["?"]
-                progress.ended(output.run_id, False, f"FAILED {output.run_id}: {last[0]}")
-                continue
-            store.save(output.record, output.files)
-            (errors / f"{output.run_id}.txt").unlink(missing_ok=True)
-            result.finished.append(output.run_id)
-            text = on_output(output) if on_output else f"finished {output.run_id}"
-            progress.ended(output.run_id, True, text)
+        with interruptible():
+
+            def next_task() -> Any | None:
+                return next(remaining, None)
+
+            if backend == "ray":
+                outputs = _run_ray(next_task, execute, ray_address, progress)
+            elif workers == 1:
+                outputs = _run_inline(next_task, execute, progress)
+            else:
+                outputs = run_pool(next_task, execute, workers, progress, REFRESH_SECONDS)
+            with contextlib.closing(outputs):
+                for output in outputs:
+                    _keep(output, store, errors, result, progress, on_output)
     finally:
         progress.close()
+        scratch.sweep()
     return result
+
+
+def _keep(
+    output: RunOutput,
+    store: RunStore,
+    errors: Path,
+    result: GridResult,
+    progress: Progress,
+    on_output: Callable[[RunOutput], str] | None,
+) -> None:
+    """Write a finished run's files and record (or a failed run's error) and say so."""
+    if output.record is None:
+        atomic_write_text(errors / f"{output.run_id}.txt", output.error or "unknown error")
+        result.failed[output.run_id] = output.error or ""
+        last = (output.error or "").strip().splitlines()[-1:] or ["?"]
+        progress.ended(output.run_id, False, f"FAILED {output.run_id}: {last[0]}")
+        return
+    store.save(output.record, output.files)
+    (errors / f"{output.run_id}.txt").unlink(missing_ok=True)
+    result.finished.append(output.run_id)
+    text = on_output(output) if on_output else f"finished {output.run_id}"
+    progress.ended(output.run_id, True, text)

@@ -101,7 +101,8 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the comparison; returns 0 when every run finished, 1 if some failed, 2 on bad input."""
+    """Run the comparison; returns 0 when every run finished, 1 if some failed, 2 on bad input, 128 + the
+    signal when interrupted."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -118,6 +119,25 @@ def main(argv: list[str] | None = None) -> int:
 
             parser.error(ray_missing_message())
 
+    from sb3_paramact.experiments.common.backends import GRID_STOPS, interruptible, stop_message
+
+    try:
+        with interruptible():
+            return _run(args, preset, specs, out_dir, report_dir, argv)
+    except GRID_STOPS as error:
+        line, code = stop_message("compare", error)
+        print(line, file=sys.stderr)
+        return code
+
+
+def _run(
+    args: argparse.Namespace,
+    preset: Preset,
+    specs: list[RunSpec],
+    out_dir: Path,
+    report_dir: Path,
+    argv: list[str] | None,
+) -> int:
     from sb3_paramact.experiments.common.backends import run_tasks
     from sb3_paramact.experiments.compare.report import write_report
     from sb3_paramact.experiments.compare.spec import open_store

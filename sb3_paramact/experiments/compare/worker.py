@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import io
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import make_record
+from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, RunSpec
 from sb3_paramact.policies import has_param_head
 from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model
@@ -158,8 +158,8 @@ class CompareTask:
 
 def execute_task(task: CompareTask, reporter: StepReporter) -> RunOutput:
     """Train, select, test and trace one run, reporting its steps to ``reporter``."""
-    with tempfile.TemporaryDirectory(prefix="sb3-paramact-run-") as tmp:
-        return _execute(task.spec, Path(tmp), reporter, task.command)
+    with scratch_folder() as tmp:
+        return _execute(task.spec, tmp, reporter, task.command)
 
 
 def finished_line(output: RunOutput) -> str:

@@ -1,0 +1,128 @@
+"""Kills, full disks and a second process on the same folder: nothing is left running, half-written or done twice."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sb3_paramact.experiments.common import scratch
+from sb3_paramact.experiments.common.locks import try_lock
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+TINY = [
+    "--seeds", "2",
+    "--trials", "1",
+    "--episodes", "1",
+    "--max-steps", "40",
+    "--eval-episodes", "1",
+    "--set", "learning_starts=100",
+    "--set", "policy_kwargs={net_arch: [8]}",
+    "--bootstrap-reps", "100",
+]  # fmt: skip
+
+
+def compare_command(out: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "sb3_paramact.compare", *TINY, *args, "--out", str(out)]
+
+
+def environment(tmp: Path) -> dict[str, str]:
+    """The subprocess's environment: its own temporary folder, so that its run folders can be counted."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    return {**os.environ, "TMPDIR": str(tmp), "OMP_NUM_THREADS": "1"}
+
+
+def children(pid: int) -> list[int]:
+    """The live (not zombie) child processes of ``pid``."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def wait_for(condition, seconds: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {seconds} s waiting for {what}")
+        time.sleep(0.2)
+
+
+def free(lock_file: Path) -> bool:
+    lock = try_lock(lock_file)
+    if lock is not None:
+        lock.release(remove=False)
+    return lock is not None
+
+
+def run_folders(tmp: Path) -> list[Path]:
+    return sorted(tmp.glob(scratch.PREFIX + "*")) + sorted(tmp.glob("." + scratch.PREFIX + "*"))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
+def test_a_stopped_driver_leaves_no_worker_and_no_run_folder(signum: int, tmp_path: Path) -> None:
+    tmp, out = tmp_path / "tmp", tmp_path / "out"
+    command = compare_command(out, "--n-timesteps", "20000", "--eval-freq", "10000", "--workers", "2")
+    driver = subprocess.Popen(command, env=environment(tmp), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    workers: list[int] = []
+    try:
+        # Both workers are inside a run once each has its run folder.
+        wait_for(lambda: len(run_folders(tmp)) == 2 or driver.poll() is not None, 240, "two runs to start")
+        assert driver.poll() is None, driver.communicate()
+        workers = children(driver.pid)
+        assert len(workers) >= 2
+        driver.send_signal(signum)
+        _, stderr = driver.communicate(timeout=60)
+        wait_for(lambda: not any(alive(pid) for pid in workers), 30, f"workers {workers} to end")
+    finally:
+        for pid in [driver.pid, *workers]:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        driver.wait()
+    assert not run_folders(tmp), "a run's temporary folder was left behind"
+    assert all(free(claim) for claim in (out / "claims").glob("*.lock")), "a claim outlived its process"
+    if signum == signal.SIGTERM:
+        assert driver.returncode == 128 + signum
+        assert "Traceback" not in stderr
+        assert "interrupted (SIGTERM): finished runs kept; rerun to resume" in stderr.splitlines()[-1]
+
+
+def test_a_killed_run_s_folder_is_swept_by_the_next_grid(tmp_path: Path) -> None:
+    tmp = tmp_path / "tmp"
+    holder = "from sb3_paramact.experiments.common.scratch import scratch_folder as f\nimport time\n"
+    holder += "with f() as p:\n    print(p, flush=True)\n    time.sleep(600)\n"
+    dead = subprocess.Popen([sys.executable, "-c", holder], env=environment(tmp), stdout=subprocess.PIPE, text=True)
+    live = subprocess.Popen([sys.executable, "-c", holder], env=environment(tmp), stdout=subprocess.PIPE, text=True)
+    try:
+        assert dead.stdout is not None and live.stdout is not None
+        dead_folder, live_folder = Path(dead.stdout.readline().strip()), Path(live.stdout.readline().strip())
+        dead.kill()
+        dead.wait()
+        assert dead_folder.is_dir()
+        assert scratch.sweep(tmp) == [dead_folder]
+        assert not dead_folder.exists() and live_folder.is_dir()
+    finally:
+        live.kill()
+        live.wait()
+        dead.kill()
+        dead.wait()
+    assert scratch.sweep(tmp) == [live_folder]
