@@ -126,3 +126,22 @@ def test_a_killed_run_s_folder_is_swept_by_the_next_grid(tmp_path: Path) -> None
         dead.kill()
         dead.wait()
     assert scratch.sweep(tmp) == [live_folder]
+
+
+def test_two_processes_on_one_folder_split_its_grid(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    command = compare_command(out, "--n-timesteps", "300", "--eval-freq", "150", "--workers", "1")
+    env = environment(tmp_path / "tmp")
+    first = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    second = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    errors = [process.communicate(timeout=600)[1] for process in (first, second)]
+    assert first.returncode == 0 and second.returncode == 0, errors
+    # Every run trained exactly once: one TensorBoard event file per run, four finished lines in all.
+    event_files = sorted((out / "tb").rglob("events.out.tfevents.*"))
+    assert len({path.parent for path in event_files}) == 4
+    assert len(event_files) == 4, [str(p.relative_to(out)) for p in event_files]
+    finished = [line for text in errors for line in text.splitlines() if "] finished " in line]
+    assert len(finished) == 4, errors
+    # Each process waited for the other's runs, so both reports hold the whole grid.
+    assert "finished runs: 4 of 4" in (out / "report.md").read_text()
+    assert not list((out / "claims").glob("*.lock"))

@@ -49,6 +49,7 @@ from sb3_paramact.experiments.common.backends import (
     run_tasks,
     stop_message,
 )
+from sb3_paramact.experiments.common.locks import holding
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
 from sb3_paramact.experiments.common.records import atomic_write_text
 from sb3_paramact.policies import VARIANTS
@@ -181,9 +182,11 @@ def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str
         return 1
     rows = result_rows(config, store)
     table = summary_table(config, rows, store.records())
-    write_csv(out / "results.csv", rows)
-    atomic_write_text(out / "summary.md", table + "\n")
-    plot_curves(config, rows, out / "adapt.png")
+    # Another process on the same folder may be writing these files too: one set at a time.
+    with holding(out / ".report.lock"):
+        write_csv(out / "results.csv", rows)
+        atomic_write_text(out / "summary.md", table + "\n")
+        plot_curves(config, rows, out / "adapt.png")
     print(table)
     print(f"results in {out}: results.csv, summary.md, adapt.png")
     return 0

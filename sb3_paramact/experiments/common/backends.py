@@ -5,8 +5,9 @@ it in a worker and returns a :class:`RunOutput` (it must not raise). Workers han
 bytes, so the same code serves Ray workers that do not share the driver's disk. Only the driver writes to
 the output folder, each file atomically and the run's record last (see :class:`RunStore`), so a kill at
 any moment leaves no half-written result, and a run counts as finished exactly when its record verifies.
-Local workers end with their driver (:mod:`~sb3_paramact.experiments.common.pool`), and runs keep their
-temporary files in folders that go away however they end (:mod:`~sb3_paramact.experiments.common.scratch`).
+Each run is claimed before it starts (:mod:`~sb3_paramact.experiments.common.schedule`), so processes
+on one folder split its grid; local workers end with their driver (:mod:`~.pool`), and runs keep their
+temporary files in folders that go away however they end (:mod:`~.scratch`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.pool import run_pool
 from sb3_paramact.experiments.common.progress import Progress, StepReporter, StepSink
 from sb3_paramact.experiments.common.records import RunStore, atomic_write_text
+from sb3_paramact.experiments.common.schedule import Schedule
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
 #: Seconds between two refreshes of the progress display while runs are going.
@@ -199,7 +201,10 @@ def pending_tasks(tasks: Sequence[Any], store: RunStore, progress_message: Calla
         if damage is None:
             result.skipped.append(task.run_id)
         elif damage.reason != "no record":
-            moved = store.quarantine(damage)
+            try:
+                moved = store.quarantine(damage)
+            except FileNotFoundError:  # another process on the folder moved it first
+                continue
             progress_message(f"damaged record {damage.path}: {damage.reason}; moved to {moved.name}, run redone")
             result.damaged.append(task.run_id)
     return result
@@ -238,24 +243,25 @@ def run_tasks(
     progress.steps = {task.run_id: int(task.total_steps) for task in todo}
     progress.message(f"{len(todo)} runs to do, {len(result.skipped)} already finished in {store.root}")
     _single_threaded_env()
-    remaining = iter(todo)
+    schedule = Schedule(todo, store, progress, result.skipped)
     errors = store.root / "errors"
     try:
         with interruptible():
-
-            def next_task() -> Any | None:
-                return next(remaining, None)
-
-            if backend == "ray":
-                outputs = _run_ray(next_task, execute, ray_address, progress)
-            elif workers == 1:
-                outputs = _run_inline(next_task, execute, progress)
-            else:
-                outputs = run_pool(next_task, execute, workers, progress, REFRESH_SECONDS)
-            with contextlib.closing(outputs):
-                for output in outputs:
-                    _keep(output, store, errors, result, progress, on_output)
+            while True:
+                if backend == "ray":
+                    outputs = _run_ray(schedule.next, execute, ray_address, progress)
+                elif workers == 1:
+                    outputs = _run_inline(schedule.next, execute, progress)
+                else:
+                    outputs = run_pool(schedule.next, execute, workers, progress, REFRESH_SECONDS)
+                with contextlib.closing(outputs):
+                    for output in outputs:
+                        _keep(output, store, errors, result, progress, on_output)
+                        schedule.release(output.run_id)
+                if not schedule.wait_elsewhere(REFRESH_SECONDS):
+                    break
     finally:
+        schedule.release_all()
         progress.close()
         scratch.sweep()
     return result

@@ -139,6 +139,7 @@ def _run(
     argv: list[str] | None,
 ) -> int:
     from sb3_paramact.experiments.common.backends import run_tasks
+    from sb3_paramact.experiments.common.locks import holding
     from sb3_paramact.experiments.compare.report import write_report
     from sb3_paramact.experiments.compare.spec import open_store
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
@@ -164,7 +165,9 @@ def _run(
         failed = result.failed
         counts = summary_counts(result.finished, result.skipped, list(result.failed))
     header = _header(args, preset, command, time.time() - start)
-    report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
+    # Another process on the same folder may be writing its report: one set of files at a time.
+    with holding(report_dir / ".report.lock"):
+        report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)
