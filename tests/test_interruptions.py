@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from sb3_paramact.cli import main as cli_main
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.locks import try_lock
 
@@ -145,3 +146,46 @@ def test_two_processes_on_one_folder_split_its_grid(tmp_path: Path) -> None:
     # Each process waited for the other's runs, so both reports hold the whole grid.
     assert "finished runs: 4 of 4" in (out / "report.md").read_text()
     assert not list((out / "claims").glob("*.lock"))
+
+
+FULL_DISK = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG, as on a full disk
+limit = int(sys.argv.pop(1))
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+from sb3_paramact.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def run_on_full_disk(limit: int, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """``sb3-paramact ARGS`` where no file may grow past ``limit`` bytes."""
+    command = [sys.executable, "-c", FULL_DISK, str(limit), *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+
+
+@pytest.fixture(scope="module")
+def small_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from stable_baselines3 import TD3
+
+    from sb3_paramact import ParamTanhPolicy
+
+    path = tmp_path_factory.mktemp("model") / "model.zip"
+    TD3(ParamTanhPolicy, "Pendulum-v1", policy_kwargs={"net_arch": [8]}, seed=0).save(path)
+    return path
+
+
+@pytest.mark.parametrize("file_format, name", [("onnx", "actor.onnx"), ("torchscript", "actor.pt")])
+def test_an_export_that_cannot_be_written_keeps_the_old_file(
+    file_format: str, name: str, small_model: Path, tmp_path: Path
+) -> None:
+    target = tmp_path / name
+    export = ["export", str(small_model), "--format", file_format, "--out", str(target)]
+    assert cli_main(export) == 0
+    good = target.read_bytes()
+    failed = run_on_full_disk(len(good) // 2, *export)
+    assert failed.returncode == 1, failed.stderr
+    assert failed.stderr.count("\n") == 1 and "Traceback" not in failed.stderr, failed.stderr
+    assert f"cannot write {target}" in failed.stderr and "the existing file is kept" in failed.stderr
+    assert target.read_bytes() == good
+    assert sorted(path.name for path in tmp_path.iterdir()) == [name], "a temporary file was left behind"

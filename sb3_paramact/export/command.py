@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.safe_env and args.vecnormalize:
         parser.error("--vecnormalize reads a pickle, which can run code: it cannot be combined with --safe-env")
     from sb3_paramact.export.loading import load_model, load_vec_normalize
-    from sb3_paramact.export.writers import ONNX_OPSET, export_onnx, export_torchscript, read_metadata
+    from sb3_paramact.export.writers import ONNX_OPSET, WriteError, export_onnx, export_torchscript, read_metadata
 
     try:
         model = load_model(args.model, algo=args.algo, safe_env=args.safe_env)
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
             activation_params=args.activation_params,
             check=not args.no_check,
         )
-    except (FileNotFoundError, ImportError, RuntimeError, TypeError, ValueError) as error:
+    except (FileNotFoundError, ImportError, RuntimeError, TypeError, ValueError, WriteError) as error:
         print(f"sb3-paramact export: error: {error}", file=sys.stderr)
         return 1
     meta = read_metadata(path)

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import io
 import json
 import logging
+import os
+import tempfile
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator
@@ -150,9 +153,14 @@ def export_onnx(
         )
     assert program is not None
     program.model.metadata_props[METADATA_KEY] = json.dumps(describe(actor, policy, "onnx", vec_normalize))
-    program.save(str(path), external_data=False)
-    if check:
-        check_onnx(path, policy, actor, vec_normalize)
+
+    def verify(written: Path) -> None:
+        if check:
+            check_onnx(written, policy, actor, vec_normalize)
+        else:
+            _require("onnx", "reading the exported ONNX file back").load(str(written))
+
+    write_replacing(path, lambda tmp: program.save(str(tmp), external_data=False), verify)
     return path
 
 
@@ -181,16 +189,64 @@ def export_torchscript(
     """
     policy, actor = _prepare(model, vec_normalize, activation_params, channels_last)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     with _quiet(), th.no_grad():
         # No check_trace: the check below runs the saved file at batch sizes other than the traced one.
         traced = th.jit.trace(actor, actor.example_inputs(batch_size=2), check_trace=False)
         traced = th.jit.freeze(traced)
         extra = {METADATA_KEY: json.dumps(describe(actor, policy, "torchscript", vec_normalize))}
-        th.jit.save(traced, str(path), _extra_files=extra)
-    if check:
-        check_torchscript(path, policy, actor, vec_normalize)
+        # Serialised in memory and written by Python: torch's own file writer aborts the process on a full disk.
+        buffer = io.BytesIO()
+        th.jit.save(traced, buffer, _extra_files=extra)
+
+    def verify(written: Path) -> None:
+        if check:
+            check_torchscript(written, policy, actor, vec_normalize)
+        else:
+            th.jit.load(str(written))
+
+    write_replacing(path, lambda tmp: tmp.write_bytes(buffer.getvalue()), verify)
     return path
+
+
+class WriteError(OSError):
+    """An exported file could not be written; its message names the file and says whether the old one is kept."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
+def write_replacing(path: Path, write: Callable[[Path], object], verify: Callable[[Path], None]) -> None:
+    """Write a file through a temporary file beside it: ``write(tmp)``, ``verify(tmp)``, then rename to ``path``.
+
+    On any failure (a full disk, a check that fails) the temporary file is removed and a file already at
+    ``path`` is kept as it was.
+
+    :param path: The file to (re)place
+    :param write: Writes the content to the path it is given
+    :param verify: Reads the written file back; raises if it is not right
+    :raises WriteError: naming ``path``, if the file cannot be written
+    """
+    path = Path(path)
+    tmp: Path | None = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # The real suffix last: writers may pick the format from it.
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+        os.close(fd)
+        tmp = Path(name)
+        write(tmp)
+        verify(tmp)
+        mask = os.umask(0o022)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # as open() would make it, not mkstemp's 0o600
+        os.replace(tmp, path)
+    except BaseException as error:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        if isinstance(error, OSError) and error.filename != str(path):
+            kept = "; the existing file is kept" if path.is_file() else ""
+            raise WriteError(error.errno, f"cannot write {path}: {error.strerror or error}{kept}", str(path)) from error
+        raise
 
 
 def read_metadata(path: str | Path) -> dict:
