@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from sb3_paramact.cli import main as cli_main
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.locks import try_lock
+from sb3_paramact.experiments.compare.command import main as compare_main
+from sb3_paramact.experiments.compare.spec import open_store
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
@@ -189,3 +195,85 @@ def test_an_export_that_cannot_be_written_keeps_the_old_file(
     assert f"cannot write {target}" in failed.stderr and "the existing file is kept" in failed.stderr
     assert target.read_bytes() == good
     assert sorted(path.name for path in tmp_path.iterdir()) == [name], "a temporary file was left behind"
+
+
+def full_disk(monkeypatch: pytest.MonkeyPatch, full: Callable[[Path], bool]) -> None:
+    """Make the disk full for the files ``full(path)`` picks: their temporary file writes to ``/dev/full``."""
+    real = tempfile.mkstemp
+
+    def mkstemp(*args: Any, **kwargs: Any) -> tuple[int, str]:
+        fd, name = real(*args, **kwargs)
+        if full(Path(name)):
+            os.close(fd)
+            fd = os.open("/dev/full", os.O_WRONLY)
+        return fd, name
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+
+
+def last_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    return err.strip().splitlines()[-1]
+
+
+ADAPT_QUICK = ["--preset", "quick", "--gain", "0.5"]
+ONE_RUN = [*TINY, "--variants", "param", "--n-timesteps", "300", "--eval-freq", "150", "--workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def one_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("grid") / "out"
+    assert compare_main([*ONE_RUN, "--seeds", "0,", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_disk_stops_compare_in_one_line_and_keeps_finished_runs(
+    one_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(one_run, out)
+    capsys.readouterr()
+    full_disk(monkeypatch, lambda path: path.is_relative_to(out / "runs"))
+    assert compare_main([*ONE_RUN, "--seeds", "0,1", "--out", str(out)]) == 1
+    line = last_line(capsys)
+    assert line.startswith(f"[compare] cannot write {out / 'runs'}/") and "No space left on device" in line
+    assert line.endswith("finished runs kept; rerun to resume")
+    store = open_store(out)
+    assert [store.is_done(run_id) for run_id in sorted(store.run_ids())] == [True]  # the finished run, kept
+    assert not list(out.rglob("*.tmp")) and all(free(claim) for claim in (out / "claims").glob("*.lock"))
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_report_dir_is_named_in_one_line(
+    one_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    report_dir = tmp_path / "report"
+    full_disk(monkeypatch, lambda path: path.name.startswith(".report.md."))
+    args = [*ONE_RUN, "--seeds", "0,", "--out", str(one_run), "--report-only", "--report-dir", str(report_dir)]
+    assert compare_main(args) == 1
+    line = last_line(capsys)
+    assert line == (
+        f"[compare] cannot write {report_dir / 'report.md'}: No space left on device; "
+        "finished runs kept; rerun to resume"
+    )
+    assert not list(report_dir.rglob("*.tmp"))
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_disk_stops_adapt_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sb3_paramact.experiments.adapt.command import main as adapt_main
+
+    out = tmp_path / "out"
+    full_disk(monkeypatch, lambda path: path.name.startswith(".summary.md."))
+    args = [*ADAPT_QUICK, "--variants", "param", "--seeds", "1", "--workers", "1"]
+    assert adapt_main([*args, "--out", str(out)]) == 1
+    line = last_line(capsys)
+    assert (
+        line
+        == f"[adapt] cannot write {out / 'summary.md'}: No space left on device; finished runs kept; rerun to resume"
+    )
+    assert not list(out.rglob("*.tmp"))

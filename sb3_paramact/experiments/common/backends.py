@@ -27,7 +27,7 @@ from typing import Any, Protocol, TextIO
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.pool import run_pool
 from sb3_paramact.experiments.common.progress import Progress, StepReporter, StepSink
-from sb3_paramact.experiments.common.records import RunStore, atomic_write_text
+from sb3_paramact.experiments.common.records import RunStore, WriteFailed, atomic_write_text
 from sb3_paramact.experiments.common.schedule import Schedule
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
@@ -95,7 +95,7 @@ def interruptible() -> Iterator[None]:
 
 
 #: What stops a grid early, each told in one line by :func:`stop_message`.
-GRID_STOPS: tuple[type[BaseException], ...] = (KeyboardInterrupt,)
+GRID_STOPS: tuple[type[BaseException], ...] = (KeyboardInterrupt, WriteFailed)
 
 
 def stop_message(label: str, error: BaseException) -> tuple[str, int]:
@@ -105,6 +105,8 @@ def stop_message(label: str, error: BaseException) -> tuple[str, int]:
     :param error: What stopped it
     """
     kept = "finished runs kept; rerun to resume"
+    if isinstance(error, WriteFailed):
+        return f"[{label}] cannot write {error.filename}: {error.strerror}; {kept}", 1
     signum = getattr(error, "signum", signal.SIGINT)
     return f"[{label}] interrupted ({signal.Signals(signum).name}): {kept}", 128 + signum
 

@@ -34,24 +34,34 @@ def _umask() -> int:
     return mask
 
 
+class WriteFailed(OSError):
+    """A file could not be written (a full disk, a read-only folder): ``filename`` names it, ``strerror`` says why."""
+
+
 def atomic_write_bytes(path: Path, content: bytes) -> None:
     """Write ``content`` to ``path`` through a temporary file and a rename, so readers never see half a file.
 
     The file gets the permissions a plain ``open(path, "w")`` would give (``0o666`` less the umask), not
-    the ``0o600`` of the temporary file.
+    the ``0o600`` of the temporary file. On failure the temporary file is removed and ``path`` is as it was.
+
+    :raises WriteFailed: naming ``path``, for any OS error on the way
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as handle:
             handle.write(content)
             handle.flush()
             os.fsync(handle.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as error:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(error, OSError) and not isinstance(error, WriteFailed):
+            raise WriteFailed(error.errno, error.strerror or str(error), str(path)) from error
         raise
 
 

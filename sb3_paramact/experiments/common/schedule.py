@@ -15,7 +15,7 @@ from typing import Any
 
 from sb3_paramact.experiments.common.locks import FileLock, holder, owner_note, try_lock
 from sb3_paramact.experiments.common.progress import Progress
-from sb3_paramact.experiments.common.records import RunStore
+from sb3_paramact.experiments.common.records import RunStore, WriteFailed
 
 
 class Schedule:
@@ -43,7 +43,11 @@ class Schedule:
         """Claim and return the next task to run; None when every remaining one is done or held elsewhere."""
         while self.waiting:
             task = self.waiting.pop(0)
-            lock = try_lock(self._path(task.run_id), self.note)
+            path = self._path(task.run_id)
+            try:
+                lock = try_lock(path, self.note)
+            except OSError as error:
+                raise WriteFailed(error.errno, error.strerror or str(error), str(path)) from error
             if lock is None:
                 self.elsewhere.append(task)
                 continue

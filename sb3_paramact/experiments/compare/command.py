@@ -101,8 +101,8 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, seconds: flo
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the comparison; returns 0 when every run finished, 1 if some failed, 2 on bad input, 128 + the
-    signal when interrupted."""
+    """Run the comparison; returns 0 when every run finished, 1 if some failed or a file could not be written,
+    2 on bad input, 128 + the signal when interrupted."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
