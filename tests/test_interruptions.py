@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+import types
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -277,3 +280,67 @@ def test_a_full_disk_stops_adapt_in_one_line(
         == f"[adapt] cannot write {out / 'summary.md'}: No space left on device; finished runs kept; rerun to resume"
     )
     assert not list(out.rglob("*.tmp"))
+
+
+def fake_ray(monkeypatch: pytest.MonkeyPatch, error: Exception) -> None:
+    """Install a ``ray`` whose ``init`` raises ``error`` (the real one is not needed to reach the message)."""
+    ray, util, ray_queue = (types.ModuleType(name) for name in ("ray", "ray.util", "ray.util.queue"))
+
+    def init(**kwargs: Any) -> None:
+        raise error
+
+    ray.init, ray.is_initialized, ray.shutdown = init, lambda: False, lambda: None  # type: ignore[attr-defined]
+    ray_queue.Queue = object  # type: ignore[attr-defined]
+    ray.util, util.queue = util, ray_queue  # type: ignore[attr-defined]
+    for name, module in (("ray", ray), ("ray.util", util), ("ray.util.queue", ray_queue)):
+        monkeypatch.setitem(sys.modules, name, module)
+
+
+def closed_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@pytest.mark.parametrize("command", ["compare", "adapt"])
+def test_a_ray_address_where_nothing_listens_is_refused_in_one_line(
+    command: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sb3_paramact.experiments.adapt.command import main as adapt_main
+
+    fake_ray(monkeypatch, ConnectionError("no cluster"))
+    address = f"127.0.0.1:{closed_port()}"
+    args = ["--variants", "param", "--seeds", "1", "--backend", "ray", "--ray-address", address]
+    main, extra = (
+        (compare_main, ONE_RUN) if command == "compare" else (adapt_main, ["--preset", "quick", "--gain", "0.5"])
+    )
+    with pytest.raises(SystemExit) as stop:
+        main([*extra, *args, "--out", str(tmp_path / "out")])
+    assert stop.value.code == 2
+    line = last_line(capsys)
+    assert f"error: --ray-address {address}: no Ray cluster answers there" in line
+    assert not (tmp_path / "out" / "records").exists(), "something ran before the address was checked"
+
+
+def test_a_ray_that_does_not_start_is_told_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake_ray(monkeypatch, ConnectionError("Could not find any running Ray instance.\nPlease start one."))
+    args = [*ONE_RUN, "--seeds", "1", "--backend", "ray", "--ray-address", "auto", "--out", str(tmp_path / "out")]
+    assert compare_main(args) == 2
+    line = last_line(capsys)
+    assert line == (
+        "sb3-paramact compare: error: --ray-address auto: Ray did not start "
+        "(ConnectionError: Could not find any running Ray instance.)"
+    )
+
+
+def test_adapt_without_ray_says_how_to_install_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sb3_paramact.experiments.adapt.command import main as adapt_main
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed")
+    with pytest.raises(SystemExit) as stop:
+        adapt_main([*ADAPT_QUICK, "--backend", "ray", "--out", str(tmp_path / "out")])
+    assert stop.value.code == 2
+    assert "pip install 'sb3-paramact[ray]'" in last_line(capsys)

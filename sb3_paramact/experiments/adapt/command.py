@@ -45,6 +45,7 @@ from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summ
 from sb3_paramact.experiments.common.backends import (
     GRID_STOPS,
     GridResult,
+    check_backend,
     interruptible,
     run_tasks,
     stop_message,
@@ -200,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = resolve_config(args)
         out = check_out_dir(args.out or Path("results") / f"adapt-{args.preset}")
+        check_backend(args.backend, args.ray_address)
         check_resumable(config, out)
     except (ValueError, TypeError) as error:
         parser.error(str(error))

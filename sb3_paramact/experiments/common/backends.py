@@ -16,6 +16,7 @@ import contextlib
 import os
 import queue
 import signal
+import socket
 import sys
 import threading
 import traceback
@@ -64,6 +65,10 @@ class RunOutput:
 Execute = Callable[[Any, StepReporter], RunOutput]
 
 
+class BackendUnavailable(RuntimeError):
+    """The backend cannot run anything (e.g. no Ray cluster at the address given)."""
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGTERM or SIGHUP reached the driver; raised where it was, so that every ``finally`` runs.
 
@@ -95,7 +100,7 @@ def interruptible() -> Iterator[None]:
 
 
 #: What stops a grid early, each told in one line by :func:`stop_message`.
-GRID_STOPS: tuple[type[BaseException], ...] = (KeyboardInterrupt, WriteFailed)
+GRID_STOPS: tuple[type[BaseException], ...] = (KeyboardInterrupt, WriteFailed, BackendUnavailable)
 
 
 def stop_message(label: str, error: BaseException) -> tuple[str, int]:
@@ -107,6 +112,8 @@ def stop_message(label: str, error: BaseException) -> tuple[str, int]:
     kept = "finished runs kept; rerun to resume"
     if isinstance(error, WriteFailed):
         return f"[{label}] cannot write {error.filename}: {error.strerror}; {kept}", 1
+    if isinstance(error, BackendUnavailable):
+        return f"sb3-paramact {label}: error: {error}", 2
     signum = getattr(error, "signum", signal.SIGINT)
     return f"[{label}] interrupted ({signal.Signals(signum).name}): {kept}", 128 + signum
 
@@ -169,6 +176,41 @@ def _run_inline(
         yield safe_execute(execute, task, Forward())
 
 
+def check_ray_address(address: str | None, timeout: float = 5.0) -> None:
+    """Refuse a ``--ray-address`` HOST:PORT that nothing answers on (Ray itself would wait, then raise).
+
+    ``None``, ``auto``, ``local`` and other forms are left to Ray.
+
+    :raises ValueError: naming the address and why it cannot be reached
+    """
+    if not address:
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as error:
+        raise ValueError(
+            f"--ray-address {address}: no Ray cluster answers there ({error.strerror or error}); start one with "
+            "'ray start --head' or leave --ray-address out to start a local one"
+        ) from None
+
+
+def check_backend(backend: str, ray_address: str | None) -> None:
+    """Refuse the ray backend without Ray installed, or at an address where no cluster answers.
+
+    :raises ValueError: saying what to install or which address fails
+    """
+    if backend != "ray":
+        return
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise ValueError(ray_missing_message()) from None
+    check_ray_address(ray_address)
+
+
 def _run_ray(
     next_task: Callable[[], Any | None], execute: Execute, address: str | None, progress: Progress
 ) -> Generator[RunOutput, None, None]:
@@ -179,7 +221,13 @@ def _run_ray(
         raise RuntimeError(ray_missing_message()) from error
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except Exception as error:
+            first = (str(error).strip().splitlines() or [""])[0]
+            raise BackendUnavailable(
+                f"--ray-address {address or '(local)'}: Ray did not start ({type(error).__name__}: {first})"
+            ) from error
     try:
         sink = RayQueue(maxsize=10_000)
         remote = ray.remote(num_cpus=1)(safe_execute)

@@ -111,15 +111,13 @@ def main(argv: list[str] | None = None) -> int:
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
-    if args.backend == "ray" and not args.report_only:
+    from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message
+
+    if not args.report_only:
         try:
-            import ray  # noqa: F401
-        except ImportError:
-            from sb3_paramact.experiments.common.backends import ray_missing_message
-
-            parser.error(ray_missing_message())
-
-    from sb3_paramact.experiments.common.backends import GRID_STOPS, interruptible, stop_message
+            check_backend(args.backend, args.ray_address)
+        except ValueError as error:
+            parser.error(str(error))
 
     try:
         with interruptible():
