@@ -188,7 +188,8 @@ def _until_decided(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the comparison; returns 0 when every run finished, 1 if some failed, 2 on bad input."""
+    """Run the comparison; returns 0 when every run finished, 1 if some failed or a file could not be written,
+    2 on bad input, 128 + the signal when interrupted."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -199,15 +200,33 @@ def main(argv: list[str] | None = None) -> int:
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
-    if args.backend == "ray" and not args.report_only:
+    from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message
+
+    if not args.report_only:
         try:
-            import ray  # noqa: F401
-        except ImportError:
-            from sb3_paramact.experiments.common.backends import ray_missing_message
+            check_backend(args.backend, args.ray_address)
+        except ValueError as error:
+            parser.error(str(error))
 
-            parser.error(ray_missing_message())
+    try:
+        with interruptible():
+            return _run(args, preset, specs, out_dir, report_dir, argv)
+    except GRID_STOPS as error:
+        line, code = stop_message("compare", error)
+        print(line, file=sys.stderr)
+        return code
 
+
+def _run(
+    args: argparse.Namespace,
+    preset: Preset,
+    specs: list[RunSpec],
+    out_dir: Path,
+    report_dir: Path,
+    argv: list[str] | None,
+) -> int:
     from sb3_paramact.experiments.common.backends import run_tasks
+    from sb3_paramact.experiments.common.locks import holding
     from sb3_paramact.experiments.compare.report import write_report
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
 
@@ -243,7 +262,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[compare] not in the report: {what}; rerun without --report-only to run it", file=sys.stderr)
         counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
     header = _header(args, preset, grid_command(list(given)))
-    report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
+    # Another process on the same folder may be writing its report: one set of files at a time.
+    with holding(report_dir / ".report.lock"):
+        report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)
