@@ -22,6 +22,7 @@ CLASSIC_SWITCH = f"-params \"policy:'{VARIANTS['classic']}'\""
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact hyperparams",
         description=(
             "Print the path of the packaged rl-zoo3 hyperparameter folder, or of the file of each ALGO given "

@@ -11,6 +11,7 @@ FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 def build_parser() -> argparse.ArgumentParser:
     """The command's argument parser."""
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact export",
         description=(
             "Export the deterministic actor of a saved TD3/DDPG/SAC/TQC model, with SB3's preprocessing, "

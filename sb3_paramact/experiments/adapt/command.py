@@ -56,6 +56,7 @@ DEFAULT_PRESET = "default"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact adapt",
         description=(
             "Change the actuators of a trained DDPG/TD3 model (e.g. --gain 0.5) and measure the test reward "

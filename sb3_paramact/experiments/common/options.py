@@ -82,6 +82,17 @@ def parse_variants(values: Sequence[str], allowed: Sequence[str]) -> tuple[str, 
     return tuple(names)
 
 
+SEED_HINT = "--seed is not an option: one seed is --seeds 3, (a comma list); --seeds N means N seeds 0..N-1"
+"""The answer to ``--seed``: the commands take ``--seeds`` (a count or a comma list)."""
+
+
+class _RefuseSeed(argparse.Action):
+    """``--seed`` (rl-zoo3's option for one seed): refused with :data:`SEED_HINT`."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: Any, values: Any, option_string: Any = None) -> None:
+        parser.error(SEED_HINT)
+
+
 def add_shared_options(
     parser: argparse.ArgumentParser, algos: Sequence[str], presets: Sequence[str], variants: Sequence[str]
 ) -> None:
@@ -92,6 +103,7 @@ def add_shared_options(
     parser.add_argument(
         "--seeds", type=parse_seeds, help="a count N (seeds 0..N-1) or a comma list of seeds (default: the preset's)"
     )
+    parser.add_argument("--seed", nargs="?", action=_RefuseSeed, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     parser.add_argument("--n-timesteps", type=positive_int("--n-timesteps"), help="training budget per model")
     parser.add_argument(
         "--eval-episodes", type=positive_int("--eval-episodes"), help="episodes per evaluation during training"

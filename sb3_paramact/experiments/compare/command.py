@@ -33,6 +33,7 @@ DEFAULT_PRESET = "quick"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact compare",
         description="Train the actor variants under the paper's protocol and report the paper's tables with "
         "confidence intervals, a Welch test and action smoothness.",

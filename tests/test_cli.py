@@ -1,0 +1,63 @@
+"""The command line as a new user types it: whole option names only, a hint for ``--seed``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from sb3_paramact import cli, hyperparams_command
+from sb3_paramact.experiments.adapt import command as adapt_command
+from sb3_paramact.experiments.compare import command as compare_command
+from sb3_paramact.export import command as export_command
+
+Main = Callable[[list[str] | None], int]
+
+# (command's main, arguments with a prefix of one of its long options, the option it abbreviates); an
+# unknown env stops compare and adapt before training where the prefix is taken
+ABBREVIATED: list[tuple[Main, list[str], str]] = [
+    (compare_command.main, ["--envs", "NoSuchEnv-v0", "--out", "unused", "--n-time", "500"], "--n-timesteps"),
+    (adapt_command.main, ["--env", "NoSuchEnv-v0", "--out", "unused", "--adapt-st", "5"], "--adapt-steps"),
+    (export_command.main, ["m.zip", "--format", "onnx", "--out", "a.onnx", "--activation"], "--activation-params"),
+    (hyperparams_command.main, ["--li"], "--list"),
+]
+
+
+def _exit_code(main: Main, argv: list[str]) -> int:
+    with pytest.raises(SystemExit) as raised:
+        main(argv)
+    return int(raised.value.code or 0)
+
+
+@pytest.mark.parametrize(("main", "argv", "option"), ABBREVIATED, ids=["compare", "adapt", "export", "hyperparams"])
+def test_a_prefix_of_an_option_is_refused(
+    main: Main,
+    argv: list[str],
+    option: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert _exit_code(main, argv) == 2
+    abbreviation = next(arg for arg in argv if arg.startswith("--") and option.startswith(arg) and arg != option)
+    assert f"unrecognized arguments: {abbreviation}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("main", [compare_command.main, adapt_command.main], ids=["compare", "adapt"])
+@pytest.mark.parametrize("argv", [["--seed", "3"], ["--seed=3"], ["--seed"]])
+def test_seed_is_answered_with_the_seeds_hint(
+    main: Main, argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    env = "--envs" if main is compare_command.main else "--env"
+    # an unknown env, so that a --seed read as --seeds stops before training
+    assert _exit_code(main, [*argv, env, "NoSuchEnv-v0", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "--seed is not an option" in err and "--seeds 3," in err
+    assert "Traceback" not in err
+
+
+def test_the_top_level_command_takes_no_prefix(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["comp"]) == 2
+    assert "unknown command 'comp'" in capsys.readouterr().err
