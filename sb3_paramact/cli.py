@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _usage() -> str:
-    lines = ["usage: sb3-paramact <command> [options]", "", "commands:"]
+    lines = ["usage: sb3-paramact [--version] <command> [options]", "", "commands:"]
     lines += [f"  {name:<12} {text}" for name, (_, text) in COMMANDS.items()]
     lines += ["", "Run 'sb3-paramact <command> --help' for the options of a command."]
     return "\n".join(lines)
@@ -34,8 +34,17 @@ def _usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run ``sb3-paramact``; returns the process exit code."""
     args = sys.argv[1:] if argv is None else argv
-    if not args or args[0] in ("-h", "--help"):
+    if not args:
+        print(_usage(), file=sys.stderr)
+        print("sb3-paramact: error: a command is required", file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help"):
         print(_usage())
+        return 0
+    if args[0] == "--version":
+        from sb3_paramact import __version__
+
+        print(f"sb3-paramact {__version__}")
         return 0
     if args[0] not in COMMANDS:
         print(f"sb3-paramact: unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}", file=sys.stderr)

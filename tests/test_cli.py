@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+import sb3_paramact
 from sb3_paramact import cli, hyperparams_command
 from sb3_paramact.experiments.adapt import command as adapt_command
 from sb3_paramact.experiments.compare import command as compare_command
@@ -61,3 +65,23 @@ def test_seed_is_answered_with_the_seeds_hint(
 def test_the_top_level_command_takes_no_prefix(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["comp"]) == 2
     assert "unknown command 'comp'" in capsys.readouterr().err
+
+
+def test_no_command_prints_the_usage_to_stderr_and_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main([]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "usage: sb3-paramact" in err and "a command is required" in err
+    assert cli.main(["--help"]) == 0
+    assert "usage: sb3-paramact" in capsys.readouterr().out
+
+
+def test_version_is_the_package_version_written_once() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_paramact.cli", "--version"], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f"sb3-paramact {sb3_paramact.__version__}"
+    pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8")
+    assert re.search(r'^dynamic = \["version"\]', pyproject, re.M)
+    assert not re.search(r"^version = ['\"]", pyproject, re.M)
+    assert re.search(r'^version = \{ attr = "sb3_paramact.__version__" \}', pyproject, re.M)
