@@ -2,11 +2,14 @@
 
 Importing the package registers the policy names on ``TD3``, ``DDPG`` and ``SAC`` (and so on the CAPS
 algorithms, which share their aliases), and on sb3-contrib's ``TQC`` when sb3-contrib is installed (its
-policies are in :mod:`sb3_paramact.tqc_policies`).
+policies are in :mod:`sb3_paramact.tqc_policies`). ``CAPSTQC`` is imported on first use, as it needs
+sb3-contrib (the ``contrib`` extra).
 """
 
+from typing import Any
+
 from sb3_paramact.aliases import register_policies
-from sb3_paramact.caps import CAPSDDPG, CAPSTD3
+from sb3_paramact.caps import CAPSDDPG, CAPSSAC, CAPSTD3
 from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
 from sb3_paramact.policies import (
     POLICY_ALIASES,
@@ -32,8 +35,18 @@ __version__ = "0.2.0"
 
 register_policies()
 
+
+def __getattr__(name: str) -> Any:
+    if name == "CAPSTQC":
+        from sb3_paramact.extras import import_extra
+
+        return import_extra("sb3_paramact.caps.tqc", "contrib", "CAPSTQC").CAPSTQC
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "CAPSDDPG",
+    "CAPSSAC",
     "CAPSTD3",
     "POLICY_ALIASES",
     "SAC_POLICY_ALIASES",

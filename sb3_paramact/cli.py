@@ -9,18 +9,25 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "compare": (
         "sb3_paramact.experiments.compare.command",
-        "train both actor variants side by side and report the paper's tables",
+        "train actor variants (the paper's head, its baseline, MlpPolicy, CAPS) side by side with DDPG, TD3, "
+        "SAC or TQC and report the paper's tables",
     ),
     "adapt": (
         "sb3_paramact.experiments.adapt.command",
-        "change the actuators of a trained model and measure how each variant adapts",
+        "change the actuators of a trained DDPG, TD3, SAC or TQC model and measure how each variant adapts",
     ),
     "export": (
         "sb3_paramact.export.command",
         "export a saved model's actor (head and action bounds included) to ONNX or TorchScript",
     ),
-    "hyperparams": ("sb3_paramact.hyperparams_command", "print the path of the packaged rl-zoo3 hyperparameter files"),
-    "zoo": ("sb3_paramact.zoo", "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_td3, caps_ddpg) added"),
+    "hyperparams": (
+        "sb3_paramact.hyperparams_command",
+        "print the packaged rl-zoo3 hyperparameter files (paths, env ids, settings)",
+    ),
+    "zoo": (
+        "sb3_paramact.zoo",
+        "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_ddpg, caps_sac, caps_td3, caps_tqc) added",
+    ),
 }
 
 

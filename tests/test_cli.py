@@ -15,6 +15,7 @@ from sb3_paramact import cli, hyperparams_command
 from sb3_paramact.experiments.adapt import command as adapt_command
 from sb3_paramact.experiments.compare import command as compare_command
 from sb3_paramact.export import command as export_command
+from tests.blocking import run_without
 
 Main = Callable[[list[str] | None], int]
 
@@ -85,3 +86,37 @@ def test_version_is_the_package_version_written_once() -> None:
     assert re.search(r'^dynamic = \["version"\]', pyproject, re.M)
     assert not re.search(r"^version = ['\"]", pyproject, re.M)
     assert re.search(r'^version = \{ attr = "sb3_paramact.__version__" \}', pyproject, re.M)
+
+
+def test_help_texts_and_the_readme_name_every_algorithm_a_command_takes() -> None:
+    from sb3_paramact.registry import KNOWN_ALGOS
+    from sb3_paramact.zoo import zoo_caps_algos
+
+    zoo_line = next(line for line in cli._usage().splitlines() if line.strip().startswith("zoo"))
+    assert all(name in zoo_line for name in zoo_caps_algos())
+    description = adapt_command.build_parser().description or ""
+    assert all(algo.upper() in description for algo in adapt_command.BASE_ALGOS)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    algo_row = next(line for line in readme.splitlines() if line.startswith("| `--envs`, `--algo`"))
+    assert all(f"`{algo}`" in algo_row for algo in KNOWN_ALGOS)
+
+
+def test_every_caps_algorithm_imports_from_the_package() -> None:
+    from sb3_paramact import CAPSSAC, CAPSTQC
+    from sb3_paramact.caps.sac import CAPSSAC as SAC_CLASS
+    from sb3_paramact.caps.tqc import CAPSTQC as TQC_CLASS
+
+    assert CAPSSAC is SAC_CLASS and CAPSTQC is TQC_CLASS
+    assert "CAPSSAC" in sb3_paramact.__all__
+
+
+def test_without_sb3_contrib_the_package_imports_and_capstqc_names_the_extra() -> None:
+    code = (
+        "import sb3_paramact\n"
+        "from sb3_paramact import CAPSSAC\n"
+        "try:\n    from sb3_paramact import CAPSTQC\n"
+        "except ModuleNotFoundError as error:\n    print('refused:', error)\n"
+    )
+    result = run_without(["sb3_contrib"], code)
+    assert result.returncode == 0, result.stderr
+    assert "refused: CAPSTQC needs sb3_contrib: pip install 'sb3-paramact[contrib]'" in result.stdout

@@ -15,8 +15,10 @@ Each algorithm takes its SB3 class's arguments plus ``caps_temporal_weight`` (``
 ``caps_spatial_weight`` (``lambda_S``) and ``caps_spatial_std`` (``sigma_S``), saved and loaded with the
 model, and shares its SB3 class's ``policy_aliases`` (so ``"ParamTanhPolicy"`` and ``"ClassicTanhPolicy"``
 work with :class:`CAPSTD3` and :class:`CAPSDDPG`). :class:`~sb3_paramact.caps.tqc.CAPSTQC` needs
-sb3-contrib and is imported from ``sb3_paramact.caps.tqc``.
+sb3-contrib (the ``contrib`` extra): ``from sb3_paramact.caps import CAPSTQC`` imports it on first use.
 """
+
+from typing import Any
 
 from stable_baselines3 import TD3
 
@@ -33,6 +35,15 @@ from sb3_paramact.caps.td3 import CAPSDDPG, CAPSTD3
 
 CAPS_ALGOS: dict[str, type[TD3]] = {"caps_ddpg": CAPSDDPG, "caps_td3": CAPSTD3}
 """The CAPS algorithms of the registry (each has a YAML file in ``hyperparams/``), by name."""
+
+
+def __getattr__(name: str) -> Any:
+    if name == "CAPSTQC":
+        from sb3_paramact.extras import import_extra
+
+        return import_extra("sb3_paramact.caps.tqc", "contrib", "CAPSTQC").CAPSTQC
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CAPSDDPG",
