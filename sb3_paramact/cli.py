@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from sb3_paramact.extras import extra_error, report_missing_extra
+
 # command -> (module exposing ``main(argv: list[str] | None) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "compare": (
@@ -57,8 +59,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sb3-paramact: unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}", file=sys.stderr)
         print(_usage(), file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[args[0]][0])
-    return int(module.main(args[1:]) or 0)
+    prog = f"sb3-paramact {args[0]}"
+    try:
+        module = importlib.import_module(COMMANDS[args[0]][0])
+        return int(module.main(args[1:]) or 0)
+    except ModuleNotFoundError as error:
+        missing = extra_error(error, "this command")
+        if missing is None:
+            raise
+        return report_missing_extra(prog, missing)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,25 @@
 from __future__ import annotations
 
 import importlib
+import sys
+from collections.abc import Sequence
 from types import ModuleType
+
+EXTRA_OF_MODULE: dict[str, str] = {
+    "rliable": "experiments",
+    "arch": "experiments",
+    "pandas": "experiments",
+    "scipy": "experiments",
+    "rl_zoo3": "zoo",
+    "requests": "zoo",
+    "seaborn": "zoo",
+    "ray": "ray",
+    "onnx": "export",
+    "onnxscript": "export",
+    "onnxruntime": "export",
+    "sb3_contrib": "contrib",
+}
+"""Top-level module -> the extra of ``pyproject.toml`` that installs it (scipy: also ``zoo``)."""
 
 
 class MissingExtraError(ModuleNotFoundError):
@@ -13,6 +31,27 @@ class MissingExtraError(ModuleNotFoundError):
 def missing_extra_message(purpose: str, module: str, extra: str) -> str:
     """``<purpose> needs <module>: pip install 'sb3-paramact[<extra>]'``."""
     return f"{purpose} needs {module}: pip install 'sb3-paramact[{extra}]'"
+
+
+def extra_error(error: ModuleNotFoundError, purpose: str) -> MissingExtraError | None:
+    """The :class:`MissingExtraError` for ``error`` when it names a module of an extra, else None."""
+    if isinstance(error, MissingExtraError):
+        return error
+    missing = (error.name or "").split(".")[0]
+    extra = EXTRA_OF_MODULE.get(missing)
+    return MissingExtraError(missing_extra_message(purpose, missing, extra), name=error.name) if extra else None
+
+
+def report_missing_extra(prog: str, error: MissingExtraError) -> int:
+    """Print ``PROG: error: <message>`` on stderr (one line); returns the exit code 2."""
+    print(f"{prog}: error: {error}", file=sys.stderr)
+    return 2
+
+
+def require_extra(extra: str, modules: Sequence[str], purpose: str) -> None:
+    """Import each of ``modules`` (see :func:`import_extra`), so that a missing extra stops a command at once."""
+    for module in modules:
+        import_extra(module, extra, purpose)
 
 
 def import_extra(module: str, extra: str, purpose: str) -> ModuleType:

@@ -22,27 +22,32 @@ import sys
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_paramact.caps import CAPS_ALGOS, CAPSSAC
+from sb3_paramact.extras import MissingExtraError, import_extra, report_missing_extra
 
 ZOO_COMMANDS: tuple[str, ...] = ("train", "enjoy")
+
+ZOO_ALGO_NAMES: tuple[str, ...] = ("caps_ddpg", "caps_sac", "caps_td3", "caps_tqc")
+"""The names :func:`zoo_caps_algos` returns, known without importing sb3-contrib."""
+
+_PROG = "sb3-paramact zoo"
+_PURPOSE = "this command"
 
 
 def zoo_caps_algos() -> dict[str, type[BaseAlgorithm]]:
     """The CAPS algorithms that ``sb3-paramact zoo`` adds to rl-zoo3, by ``--algo`` name.
 
-    :raises ImportError: if sb3-contrib (for ``caps_tqc``) is not installed
+    :raises MissingExtraError: if sb3-contrib (for ``caps_tqc``; rl-zoo3 installs it) is not installed
     """
-    from sb3_paramact.caps.tqc import CAPSTQC
-
-    return {**CAPS_ALGOS, "caps_sac": CAPSSAC, "caps_tqc": CAPSTQC}
+    tqc = import_extra("sb3_paramact.caps.tqc", "zoo", _PURPOSE)
+    return {**CAPS_ALGOS, "caps_sac": CAPSSAC, "caps_tqc": tqc.CAPSTQC}
 
 
 def register_zoo_algos() -> None:
     """Add :func:`zoo_caps_algos` to rl-zoo3's ``ALGOS``; calling it again changes nothing.
 
-    :raises ImportError: if rl-zoo3 is not installed (``pip install "sb3-paramact[zoo]"``)
+    :raises MissingExtraError: if rl-zoo3 is not installed (``pip install "sb3-paramact[zoo]"``)
     """
-    from rl_zoo3 import utils
-
+    utils = import_extra("rl_zoo3.utils", "zoo", _PURPOSE)
     utils.ALGOS.update(zoo_caps_algos())
 
 
@@ -55,23 +60,20 @@ def main(argv: list[str] | None = None) -> int:
     if not args or args[0] not in ZOO_COMMANDS:
         print(
             f"usage: sb3-paramact zoo {{{','.join(ZOO_COMMANDS)}}} [rl-zoo3 options]\n"
-            f"Runs rl_zoo3.<command> with the algorithms {sorted(zoo_caps_algos())} added to --algo.",
+            f"Runs rl_zoo3.<command> with the algorithms {sorted(ZOO_ALGO_NAMES)} added to --algo.",
             file=sys.stderr if args and args[0] not in ("-h", "--help") else sys.stdout,
         )
         return 0 if args and args[0] in ("-h", "--help") else 2
-    register_zoo_algos()
     command, rest = args[0], args[1:]
+    try:
+        register_zoo_algos()
+        run = getattr(import_extra(f"rl_zoo3.{command}", "zoo", _PURPOSE), command)  # enjoy needs requests
+    except MissingExtraError as error:
+        return report_missing_extra(_PROG, error)
     saved_argv = sys.argv
     sys.argv = [f"rl_zoo3.{command}", *rest]  # rl-zoo3's commands parse sys.argv themselves
     try:
-        if command == "train":
-            from rl_zoo3.train import train
-
-            train()
-        else:
-            from rl_zoo3.enjoy import enjoy
-
-            enjoy()
+        run()
     finally:
         sys.argv = saved_argv
     return 0

@@ -15,7 +15,8 @@ from sb3_paramact import cli, hyperparams_command
 from sb3_paramact.experiments.adapt import command as adapt_command
 from sb3_paramact.experiments.compare import command as compare_command
 from sb3_paramact.export import command as export_command
-from tests.blocking import run_without
+from sb3_paramact.extras import EXTRA_OF_MODULE
+from tests.blocking import run_command_without, run_without
 
 Main = Callable[[list[str] | None], int]
 
@@ -120,3 +121,63 @@ def test_without_sb3_contrib_the_package_imports_and_capstqc_names_the_extra() -
     result = run_without(["sb3_contrib"], code)
     assert result.returncode == 0, result.stderr
     assert "refused: CAPSTQC needs sb3_contrib: pip install 'sb3-paramact[contrib]'" in result.stdout
+
+
+TINY_COMPARE = [
+    "compare", "--variants", "param", "--seeds", "0,", "--n-timesteps", "200", "--set", "learning_starts=50",
+    "--eval-freq", "100", "--eval-episodes", "1", "--trials", "1", "--episodes", "1", "--max-steps", "20",
+    "--workers", "1", "--out", "out",
+]  # fmt: skip
+TINY_ADAPT = [
+    "adapt", "--preset", "quick", "--variants", "param", "--seeds", "0,", "--n-timesteps", "200",
+    "--set", "learning_starts=50", "--adapt-steps", "20", "--eval-every", "10", "--max-steps", "20",
+    "--workers", "1", "--gain", "0.5", "--out", "out",
+]  # fmt: skip
+ZOO_TRAIN = ["zoo", "train", "--algo", "caps_td3", "--env", "Pendulum-v1", "-n", "100"]
+
+# (packages missing, command line, extra the hint names)
+MISSING_EXTRAS: list[tuple[list[str], list[str], str]] = [
+    (["rliable"], TINY_COMPARE, "experiments"),
+    (["scipy"], TINY_COMPARE, "experiments"),
+    (["scipy"], TINY_ADAPT, "experiments"),
+    (["rl_zoo3"], ZOO_TRAIN, "zoo"),
+    (["requests"], ["zoo", "enjoy", "--algo", "caps_td3", "--env", "Pendulum-v1", "-f", "logs"], "zoo"),
+]
+
+
+@pytest.mark.parametrize(
+    ("blocked", "argv", "extra"),
+    MISSING_EXTRAS,
+    ids=["compare-rliable", "compare-scipy", "adapt-scipy", "zoo-rl_zoo3", "enjoy-requests"],
+)
+def test_a_missing_extra_is_one_line_with_the_pip_command(
+    blocked: list[str], argv: list[str], extra: str, tmp_path: Path
+) -> None:
+    result = run_command_without(blocked, argv, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"sb3-paramact {argv[0]}: error: this command needs {blocked[0]}: pip install 'sb3-paramact[{extra}]'"
+    ]
+    assert not (tmp_path / "out" / "records").exists() and not (tmp_path / "logs").exists()  # nothing trained
+
+
+@pytest.mark.parametrize("argv", [["adapt", "--help"], ["zoo", "--help"]])
+def test_help_needs_no_extra(argv: list[str]) -> None:
+    result = run_command_without(["scipy", "rliable", "rl_zoo3", "sb3_contrib"], argv)
+    assert result.returncode == 0, result.stderr
+    assert "usage: sb3-paramact" in result.stdout
+
+
+def test_the_extras_map_names_the_extras_of_pyproject() -> None:
+    tomllib = pytest.importorskip("tomllib")
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
+    extras = pyproject["project"]["optional-dependencies"]
+    for module, extra in EXTRA_OF_MODULE.items():
+        packages = [re.split(r"[\[<>=; ]", requirement)[0].replace("-", "_") for requirement in extras[extra]]
+        assert module in packages, (module, extra)
+
+
+def test_the_zoo_usage_names_are_the_algorithms_it_adds() -> None:
+    from sb3_paramact.zoo import ZOO_ALGO_NAMES, zoo_caps_algos
+
+    assert sorted(ZOO_ALGO_NAMES) == sorted(zoo_caps_algos())

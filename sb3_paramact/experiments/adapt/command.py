@@ -41,10 +41,10 @@ from sb3_paramact.experiments.adapt.cells import (
 )
 from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
-from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
 from sb3_paramact.experiments.common.backends import GridResult, run_tasks
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
 from sb3_paramact.experiments.common.records import atomic_write_text
+from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.registry import KNOWN_ALGOS
 
@@ -148,6 +148,8 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
 
 def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str, ray_address: str | None) -> int:
     """Pre-train (where needed), run every cell, then write the CSV, the table and the plot; the exit code."""
+    from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
+
     store = open_store(out)
     common: dict[str, Any] = {"workers": workers, "backend": backend, "ray_address": ray_address, "label": "adapt"}
     pretrain = [
@@ -189,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.overrides = [*args.overrides, *args.hyperparams]
+    try:
+        require_extra("experiments", ("sb3_paramact.stats",), "this command")  # scipy, for the report
+    except MissingExtraError as error:
+        return report_missing_extra(parser.prog, error)
     try:
         config = resolve_config(args)
         out = check_out_dir(args.out or Path("results") / f"adapt-{args.preset}")

@@ -26,6 +26,7 @@ from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.registry import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
@@ -111,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
+    try:
+        require_extra("experiments", ("sb3_paramact.stats", "rliable.library"), "this command")
+    except MissingExtraError as error:
+        return report_missing_extra(parser.prog, error)
     if args.backend == "ray" and not args.report_only:
         try:
             import ray  # noqa: F401
