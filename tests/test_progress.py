@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import queue
 
+import pytest
+
 from sb3_paramact.experiments.common.progress import Progress, StepReporter
 
 
@@ -50,3 +52,29 @@ def test_the_reporter_throttles_and_never_raises() -> None:
             raise OSError("closed")
 
     StepReporter(Broken(), "run", interval=0)(1, 2)  # does not raise
+
+
+@pytest.mark.parametrize("columns", [40, 80, 100, 160])
+def test_the_live_line_fits_the_terminal(columns: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("COLUMNS", str(columns))
+    runs = {f"Pendulum-v1__ddpg__param__seed{seed}__0123abcd": 20_000 for seed in range(5)}
+    term = io.StringIO()
+    live = Progress("compare", runs, term, live=True)
+    for seed in range(3):
+        live.step(f"Pendulum-v1__ddpg__param__seed{seed}__0123abcd", 5_000, 20_000)
+        live.refresh()
+    live.ended("Pendulum-v1__ddpg__param__seed0__0123abcd", True, "finished seed 0")
+    live.close()
+    drawn = [part for chunk in term.getvalue().split("\r\x1b[2K") for part in chunk.split("\n") if part]
+    assert drawn and all(len(line) < columns for line in drawn), max(drawn, key=len)
+    assert any("15%" in line or "15.0%" in line for line in drawn)  # 3 x 5000 of 5 x 20000 steps
+    assert len(live.line()) > 100  # whole, as in a log file
+
+
+def test_with_every_run_reused_the_line_says_nothing_to_train() -> None:
+    stream = io.StringIO()
+    progress = Progress("compare", {}, stream, live=False)
+    progress.steps = {}  # what run_tasks sets when every run has a verified record
+    progress.message("0 runs to do, 10 already finished")
+    assert "nothing to train: every run is reused" in stream.getvalue()
+    assert "0/0" not in stream.getvalue() and "eta ?" not in stream.getvalue()

@@ -8,6 +8,8 @@ every ``log_interval`` seconds (and at every finished or failed run) when the st
 from __future__ import annotations
 
 import contextlib
+import os
+import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -88,7 +90,9 @@ class Progress:
         live: bool | None = None,
         log_interval: float = 30.0,
     ) -> None:
-        self.label, self.steps, self.stream = label, dict(steps), stream
+        self.label, self.stream = label, stream
+        self._planned = bool(steps)
+        self._steps = dict(steps)
         self.live = bool(getattr(stream, "isatty", lambda: False)()) if live is None else live
         self.log_interval = log_interval
         self.start = time.monotonic()
@@ -97,6 +101,15 @@ class Progress:
         self.failed: list[str] = []
         self._last_line = -float("inf")
         self._drawn = False
+
+    @property
+    def steps(self) -> dict[str, int]:
+        """Run id -> steps of that run; setting it declares the runs of this invocation."""
+        return self._steps
+
+    @steps.setter
+    def steps(self, steps: dict[str, int]) -> None:
+        self._steps, self._planned = dict(steps), True
 
     @property
     def total_steps(self) -> int:
@@ -120,28 +133,48 @@ class Progress:
         (self.finished if ok else self.failed).append(run_id)
         self._print_event(message)
 
-    def line(self) -> str:
-        """The status line."""
+    def line(self, width: int | None = None) -> str:
+        """The status line, cut to ``width`` characters (None: whole)."""
+        if not self.steps:
+            what = "nothing to train: every run is reused" if self._planned else "checking finished runs"
+            return _fit(f"[{self.label}] {what}", width)
         elapsed = time.monotonic() - self.start
         fraction = min(self.steps_done() / self.total_steps, 1.0)
         eta = clock(elapsed / fraction * (1 - fraction)) if fraction > 0 else "?"
-        width = 20
-        bar = "#" * int(fraction * width) + "-" * (width - int(fraction * width))
+        bar_width = 20
+        bar = "#" * int(fraction * bar_width) + "-" * (bar_width - int(fraction * bar_width))
         ended = len(self.finished) + len(self.failed)
-        running = ", ".join(
+        counts = f"runs {ended}/{len(self.steps)} done ({len(self.failed)} failed), {len(self.running)} running"
+        times = f"elapsed {clock(elapsed)}, eta {eta}"
+        heads = [  # the longest that fits is shown
+            f"[{self.label}] [{bar}] {fraction:6.1%} | {counts} | {times}",
+            f"[{self.label}] {fraction:.1%} | {counts} | {times}",
+            f"[{self.label}] {fraction:.1%} | runs {ended}/{len(self.steps)} done, {len(self.failed)} failed, "
+            f"{len(self.running)} running | eta {eta}",
+            f"[{self.label}] {fraction:.0%} | runs {ended}/{len(self.steps)} | eta {eta}",
+        ]
+        running = [
             f"{_short(run_id)} {done}/{self.steps.get(run_id, 0)}" for run_id, done in sorted(self.running.items())
-        )
-        return (
-            f"[{self.label}] [{bar}] {fraction:6.1%} | runs {ended}/{len(self.steps)} done "
-            f"({len(self.failed)} failed), "
-            f"{len(self.running)} running | elapsed {clock(elapsed)}, eta {eta}" + (f" | {running}" if running else "")
-        )
+        ]
+        if width is None:
+            return heads[0] + (" | " + ", ".join(running) if running else "")
+        text = next((head for head in heads if len(head) <= width), None)
+        if text is None:
+            return _fit(heads[-1], width)
+        for shown, entry in enumerate(running):  # as many running runs as fit, then "+N more"
+            rest = len(running) - shown - 1
+            more = f", +{rest} more" if rest else ""
+            if len(text) + 3 + len(entry) + len(more) > width:
+                left = f", +{rest + 1} more"
+                return text + (left if shown and len(text) + len(left) <= width else "")
+            text += (", " if shown else " | ") + entry
+        return text
 
     def refresh(self, force: bool = False) -> None:
         """Redraw (live) or write a line if ``log_interval`` has passed since the last one."""
         now = time.monotonic()
         if self.live:
-            self.stream.write("\r\x1b[2K" + self.line())
+            self.stream.write("\r\x1b[2K" + self.line(terminal_width(self.stream) - 1))
             self._drawn = True
         elif force or now - self._last_line >= self.log_interval:
             self.stream.write(self.line() + "\n")
@@ -155,7 +188,7 @@ class Progress:
     def close(self) -> None:
         """End the live line."""
         if self.live and self._drawn:
-            self.stream.write("\r\x1b[2K" + self.line() + "\n")
+            self.stream.write("\r\x1b[2K" + self.line(terminal_width(self.stream) - 1) + "\n")
             self.stream.flush()
             self._drawn = False
 
@@ -164,6 +197,23 @@ class Progress:
             self.stream.write("\r\x1b[2K")
         self.stream.write(f"[{self.label}] {text}\n")
         self.refresh(force=True)
+
+
+def terminal_width(stream: TextIO) -> int:
+    """Columns of the terminal ``stream`` writes to: ``COLUMNS`` if set, else the terminal's, else 80."""
+    with contextlib.suppress(ValueError):
+        columns = int(os.environ.get("COLUMNS", ""))
+        if columns > 0:
+            return columns
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        return os.get_terminal_size(stream.fileno()).columns
+    return shutil.get_terminal_size((80, 24)).columns
+
+
+def _fit(text: str, width: int | None) -> str:
+    if width is None or len(text) <= width:
+        return text
+    return text[: max(width - 1, 0)] + "…"
 
 
 def _short(run_id: str, keep: int = 48) -> str:
