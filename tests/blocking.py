@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+# None in sys.modules: ``import`` raises ModuleNotFoundError naming the package, and
+# importlib.util.find_spec answers None, as for a package that is not installed
 _BLOCKER = """
 import sys
 
-class _Blocked:
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in {blocked!r}:
-            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
-        return None
-
-sys.meta_path.insert(0, _Blocked())
+for _name in {blocked!r}:
+    sys.modules[_name] = None
 """
 
 
@@ -24,9 +22,10 @@ def run_without(
     blocked: Sequence[str], code: str, cwd: Path | None = None, timeout: float = 300
 ) -> subprocess.CompletedProcess[str]:
     """Run ``code`` with ``python -c`` while the top-level packages ``blocked`` raise ``ModuleNotFoundError``."""
-    script = _BLOCKER.format(blocked=set(blocked)) + code
+    script = _BLOCKER.format(blocked=sorted(blocked)) + code
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg", "PYTHONWARNINGS": "ignore"}
     return subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=timeout, cwd=cwd
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env
     )  # fmt: skip
 
 
