@@ -5,27 +5,36 @@ from __future__ import annotations
 import importlib
 import sys
 
+from sb3_paramact.extras import extra_error, report_missing_extra
+
 # command -> (module exposing ``main(argv: list[str] | None) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "compare": (
         "sb3_paramact.experiments.compare.command",
-        "train both actor variants side by side and report the paper's tables",
+        "train actor variants (the paper's head, its baseline, MlpPolicy, CAPS) side by side with DDPG, TD3, "
+        "SAC or TQC and report the paper's tables",
     ),
     "adapt": (
         "sb3_paramact.experiments.adapt.command",
-        "change the actuators of a trained model and measure how each variant adapts",
+        "change the actuators of a trained DDPG, TD3, SAC or TQC model and measure how each variant adapts",
     ),
     "export": (
         "sb3_paramact.export.command",
         "export a saved model's actor (head and action bounds included) to ONNX or TorchScript",
     ),
-    "hyperparams": ("sb3_paramact.hyperparams_command", "print the path of the packaged rl-zoo3 hyperparameter files"),
-    "zoo": ("sb3_paramact.zoo", "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_td3, caps_ddpg) added"),
+    "hyperparams": (
+        "sb3_paramact.hyperparams_command",
+        "print the packaged rl-zoo3 hyperparameter files (paths, env ids, settings)",
+    ),
+    "zoo": (
+        "sb3_paramact.zoo",
+        "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_ddpg, caps_sac, caps_td3, caps_tqc) added",
+    ),
 }
 
 
 def _usage() -> str:
-    lines = ["usage: sb3-paramact <command> [options]", "", "commands:"]
+    lines = ["usage: sb3-paramact [--version] <command> [options]", "", "commands:"]
     lines += [f"  {name:<12} {text}" for name, (_, text) in COMMANDS.items()]
     lines += ["", "Run 'sb3-paramact <command> --help' for the options of a command."]
     return "\n".join(lines)
@@ -34,15 +43,31 @@ def _usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run ``sb3-paramact``; returns the process exit code."""
     args = sys.argv[1:] if argv is None else argv
-    if not args or args[0] in ("-h", "--help"):
+    if not args:
+        print(_usage(), file=sys.stderr)
+        print("sb3-paramact: error: a command is required", file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help"):
         print(_usage())
+        return 0
+    if args[0] == "--version":
+        from sb3_paramact import __version__
+
+        print(f"sb3-paramact {__version__}")
         return 0
     if args[0] not in COMMANDS:
         print(f"sb3-paramact: unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}", file=sys.stderr)
         print(_usage(), file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[args[0]][0])
-    return int(module.main(args[1:]) or 0)
+    prog = f"sb3-paramact {args[0]}"
+    try:
+        module = importlib.import_module(COMMANDS[args[0]][0])
+        return int(module.main(args[1:]) or 0)
+    except ModuleNotFoundError as error:
+        missing = extra_error(error, "this command")
+        if missing is None:
+            raise
+        return report_missing_extra(prog, missing)
 
 
 if __name__ == "__main__":

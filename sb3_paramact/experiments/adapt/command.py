@@ -43,7 +43,6 @@ from sb3_paramact.experiments.adapt.cells import (
 )
 from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
-from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
 from sb3_paramact.experiments.common.backends import (
     GRID_STOPS,
     GridResult,
@@ -55,6 +54,7 @@ from sb3_paramact.experiments.common.backends import (
 from sb3_paramact.experiments.common.locks import holding
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
 from sb3_paramact.experiments.common.records import atomic_write_text
+from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.policies import VARIANTS
 from sb3_paramact.registry import KNOWN_ALGOS
 
@@ -66,10 +66,11 @@ DEFAULT_PRESET = "default"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact adapt",
         description=(
-            "Change the actuators of a trained DDPG/TD3 model (e.g. --gain 0.5) and measure the test reward "
-            "before, right after, and while adapting by head-only fine-tuning, full fine-tuning or not at all."
+            "Change the actuators of a trained DDPG, TD3, SAC or TQC model (e.g. --gain 0.5) and measure the test "
+            "reward before, right after, and while adapting by head-only fine-tuning, full fine-tuning or not at all."
         ),
         epilog="presets: " + "; ".join(f"{name}: {preset.description}" for name, preset in PRESETS.items()),
     )
@@ -157,6 +158,8 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
 
 def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str, ray_address: str | None) -> int:
     """Pre-train (where needed), run every cell, then write the CSV, the table and the plot; the exit code."""
+    from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
+
     store = open_store(out)
     common: dict[str, Any] = {"workers": workers, "backend": backend, "ray_address": ray_address, "label": "adapt"}
     pretrain = [
@@ -201,6 +204,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.overrides = [*args.overrides, *args.hyperparams]
+    try:
+        require_extra("experiments", ("sb3_paramact.stats",), "this command")  # scipy, for the report
+    except MissingExtraError as error:
+        return report_missing_extra(parser.prog, error)
     try:
         config = resolve_config(args)
         out = check_out_dir(args.out or Path("results") / f"adapt-{args.preset}")

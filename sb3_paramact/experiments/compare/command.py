@@ -27,6 +27,7 @@ from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.registry import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
@@ -34,6 +35,7 @@ DEFAULT_PRESET = "quick"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="sb3-paramact compare",
         description="Train the actor variants under the paper's protocol and report the paper's tables with "
         "confidence intervals, a Welch test and action smoothness.",
@@ -200,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
+    try:
+        require_extra("experiments", ("sb3_paramact.stats", "rliable.library"), "this command")
+    except MissingExtraError as error:
+        return report_missing_extra(parser.prog, error)
     from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message
 
     if not args.report_only:
