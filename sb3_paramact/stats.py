@@ -119,7 +119,10 @@ def seeds_needed(sd: float, difference: float, level: float = 0.05, power: float
     """
     if sd <= 0 or difference == 0 or math.isnan(sd):
         return 2 if sd == 0 else 0
-    n = 2
+    z = scipy_stats.norm.isf(level / 2) + scipy_stats.norm.ppf(power)
+    n = max(2, math.floor(2 * (z * sd / difference) ** 2))  # the normal approximation, never above the exact count
+    if n > 1_000_000:
+        return n
     while t_test_power(abs(difference) / (sd * math.sqrt(2 / n)), 2 * n - 2, level) < power:
         n += 1
     return n

@@ -327,8 +327,10 @@ def test_until_decided_grows_the_claim_s_pair_a_round_at_a_time_and_resumes(
     report = (tmp_path / "report.md").read_text()
     assert "| 2 | 3 |" in report and "finished runs: 6 of 6" in report
     # A new sitting trains nothing more, and a rebuild without the option reports the preset's seeds only.
+    before = {p.name: p.stat().st_mtime_ns for p in _records(tmp_path)}
     assert main([*argv, "--until-decided"]) == 0
-    assert "0 runs to do, 4 already finished" in capsys.readouterr().err
+    assert "0 rounds of seeds" in capsys.readouterr().err
+    assert {p.name: p.stat().st_mtime_ns for p in _records(tmp_path)} == before
     assert main([*argv, "--until-decided", "--report-only"]) == 0
     assert (tmp_path / "report.md").read_text().splitlines()[12:] == report.splitlines()[12:]
 

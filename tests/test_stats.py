@@ -206,6 +206,7 @@ def test_seeds_needed_is_the_smallest_count_with_the_power() -> None:
         n = seeds_needed(sd, difference)
         assert power(n, sd, difference) >= 0.8 > power(n - 1, sd, difference) - 1e-3
     assert seeds_needed(10.0, -20.0) == seeds_needed(10.0, 20.0)
+    assert seeds_needed(100.0, 1e-6) > 1e16  # at once, not by counting
 
 
 def test_pooled_sd_interval_is_the_chi_square_interval() -> None:
