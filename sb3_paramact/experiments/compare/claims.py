@@ -74,6 +74,7 @@ CLAIMS: tuple[Claim, ...] = (
         +1,
         round(140.69 - 114.25, 2),
         "Hossny et al., Table 1: 140.69 (param) vs 114.25 (classic) mean episode reward",
+        max_seeds=40,  # issue #28: up to 40 seeds per variant
     ),
     Claim(
         "BipedalWalker-v3",
@@ -83,6 +84,7 @@ CLAIMS: tuple[Claim, ...] = (
         +1,
         round(167.60 - 125.27, 2),
         "Hossny et al., Table 1: 167.60 (param) vs 125.27 (classic) mean episode reward",
+        max_seeds=5,  # issue #28: about an hour a run here; one look at the 5 committed seeds
     ),
     Claim(
         "Pendulum-v1",
