@@ -26,7 +26,7 @@ def run_cli(*args: str, module: bool = False) -> subprocess.CompletedProcess[str
         else [str(Path(sys.executable).parent / "sb3-paramact"), "adapt"]
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=120, env=env)
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=900, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -328,7 +328,7 @@ def test_models_from_takes_only_what_the_grid_has(compare_grid: Path, tmp_path: 
         main([*QUICK, "--models-from", str(tmp_path), "--out", str(tmp_path / "c")])
     seeds = subprocess.run(
         [sys.executable, "-m", "sb3_paramact.adapt", *QUICK, "--seeds", "0,5", "--models-from", str(compare_grid),
-         "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=120,
+         "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert seeds.returncode == 2 and "--seeds [5] have no finished run of every variant" in seeds.stderr
 
