@@ -89,7 +89,7 @@ def test_version_is_the_package_version_written_once() -> None:
     assert re.search(r'^version = \{ attr = "sb3_paramact.__version__" \}', pyproject, re.M)
 
 
-def test_help_texts_and_the_readme_name_every_algorithm_a_command_takes() -> None:
+def test_help_texts_and_the_compare_page_name_every_algorithm_a_command_takes() -> None:
     from sb3_paramact.registry import KNOWN_ALGOS
     from sb3_paramact.zoo import zoo_caps_algos
 
@@ -97,7 +97,7 @@ def test_help_texts_and_the_readme_name_every_algorithm_a_command_takes() -> Non
     assert all(name in zoo_line for name in zoo_caps_algos())
     description = adapt_command.build_parser().description or ""
     assert all(algo.upper() in description for algo in adapt_command.BASE_ALGOS)
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "compare.md").read_text(encoding="utf-8")
     algo_row = next(line for line in readme.splitlines() if line.startswith("| `--envs`, `--algo`"))
     assert all(f"`{algo}`" in algo_row for algo in KNOWN_ALGOS)
 

@@ -1,4 +1,4 @@
-"""Every ``python`` block of README.md and docs/*.md runs as written, and the README's rl-zoo3 YAML trains.
+"""Every ``python`` block of README.md and docs/*.md runs as written, and the TensorBoard page's rl-zoo3 YAML trains.
 
 Blocks of one file run in order, each in a fresh interpreter, in one temporary folder (so a block may
 use a file an earlier block wrote, as a reader following the page would), with tqdm and rich blocked
@@ -61,9 +61,9 @@ def test_every_python_block_runs_as_written(page: Path, tmp_path: Path) -> None:
         assert result.returncode == 0, f"{page.name}, the block at line {line}:\n{code}\n{result.stderr[-3000:]}"
 
 
-def test_the_readme_yaml_trains_with_rl_zoo3(tmp_path: Path) -> None:
+def test_the_tensorboard_page_s_yaml_trains_with_rl_zoo3(tmp_path: Path) -> None:
     pytest.importorskip("rl_zoo3")
-    (yaml_block,) = [code for _, code in blocks(ROOT / "README.md", "yaml")]
+    (yaml_block,) = [code for _, code in blocks(ROOT / "docs" / "tensorboard.md", "yaml")]
     (tmp_path / "my.yml").write_text(yaml_block, encoding="utf-8")
     command = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ddpg", "--env", "Pendulum-v1"]
     command += ["--conf-file", "my.yml", "--gym-packages", "sb3_paramact", "-n", str(BUDGET), "-f", "logs"]

@@ -20,7 +20,7 @@ CAPS_DEFAULTS: dict[str, float] = {
     "caps_spatial_weight": 1.0,
     "caps_spatial_std": 0.05,
 }
-"""Default ``lambda_T``, ``lambda_S`` and ``sigma_S`` (see the README's "CAPS smoothing" for their source)."""
+"""Default ``lambda_T``, ``lambda_S`` and ``sigma_S`` (docs/caps.md gives their source)."""
 
 CAPS_LOG_KEYS: tuple[str, str] = ("train/caps_temporal", "train/caps_spatial")
 """Logger keys of the unweighted ``L_T`` and ``L_S`` (means over the actor updates of one ``train`` call)."""
