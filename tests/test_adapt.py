@@ -295,6 +295,21 @@ def test_a_grid_model_is_measured_on_the_grid_s_test_episodes_not_its_selection_
         assert baseline["config"]["eval_seeds"] == [e["test_seed"] for e in grid_record["episodes"]]
 
 
+def test_a_grid_moved_elsewhere_resumes_without_redoing_a_cell(compare_grid: Path, tmp_path: Path) -> None:
+    # A clone of the repository holds the same models at other paths: the cells are kept, the paths updated.
+    argv = [*QUICK, "--seeds", "1", "--eval-episodes", "1", "--max-steps", "40", "--adapt-steps", "100",
+            "--eval-every", "100", "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main([*argv, "--models-from", str(compare_grid)]) == 0
+    records = {p.name: p.read_bytes() for p in (tmp_path / "out" / "records").glob("*.json")}
+    moved = shutil.copytree(compare_grid, tmp_path / "clone" / "grid")
+    assert main([*argv, "--models-from", str(moved)]) == 0
+    assert {p.name: p.read_bytes() for p in (tmp_path / "out" / "records").glob("*.json")} == records
+    config = json.loads((tmp_path / "out" / "config.json").read_text())
+    assert all(path.startswith(str(moved.resolve())) for path in config["grid_models"]["param"].values())
+    with pytest.raises(SystemExit):  # another response is still another configuration
+        main([*argv[:3], "0.7", *argv[4:], "--models-from", str(moved)])
+
+
 def test_a_grid_model_names_no_temporary_tensorboard_folder(compare_grid: Path) -> None:
     # Each run trains with a TensorBoard folder under a temporary directory that is gone afterwards.
     models = sorted(compare_grid.glob("runs/*/best_model.zip"))

@@ -138,21 +138,38 @@ def _int_at_least(name: str, minimum: int) -> Any:
     return parse
 
 
+def _without_locations(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with each given model's path blanked: a checkout or clone elsewhere holds the same models.
+
+    What a model file holds is checked per cell (its ``model_sha256``), not here.
+    """
+    blank = dict(config)
+    blank["models"] = dict.fromkeys(config.get("models", {}), "")
+    if "grid_models" in config:
+        blank["grid_models"] = {v: dict.fromkeys(seeds, "") for v, seeds in config["grid_models"].items()}
+    return blank
+
+
 def check_resumable(config: dict[str, Any], out: Path) -> None:
     """Write ``config.json``, or check that the folder holds the same configuration.
+
+    The models' paths may differ (the folder was cloned or moved); ``config.json`` then records the new ones.
 
     :raises ValueError: if ``out`` holds results of a different configuration
     """
     path = out / "config.json"
     text = json.dumps(config, indent=1, sort_keys=True)
+    current = json.loads(text)
     if path.is_file():
         previous = json.loads(path.read_text(encoding="utf-8"))
-        if previous != json.loads(text):
-            changed = sorted(k for k in set(previous) | set(config) if previous.get(k) != config.get(k))
+        if previous == current:
+            return
+        old, new = _without_locations(previous), _without_locations(current)
+        if old != new:
+            changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             raise ValueError(
                 f"{out} holds results of a different configuration (differs in {changed}); use another --out"
             )
-        return
     atomic_write_text(path, text + "\n")
 
 
