@@ -21,7 +21,7 @@ import torch as th
 from stable_baselines3 import DDPG
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.callbacks import ParamActivationCallback
+from sb3_paramact.common.callbacks import ParamActivationCallback
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 Both evaluate the same models on the same reset seeds; the script also checks that they agree per
 episode (the batched evaluator computes in float64, so rewards match to about 1e-6 relative, see
-``sb3_paramact.evaluation``) and that the batched evaluator gives identical results at any batch size.
+``sb3_paramact.common.evaluation``) and that the batched evaluator gives identical results at any batch size.
 
     python benchmarks/evaluation.py                       # Pendulum-v1, 100 episodes per model
     python benchmarks/evaluation.py --env-id LunarLanderContinuous-v3 --episodes 40
@@ -22,7 +22,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.evaluation import evaluate_episodes
+from sb3_paramact.common.evaluation import evaluate_episodes
 
 
 def sequential_sb3(model: DDPG, env_id: str, seeds: list[int]) -> list[float]:

@@ -1,10 +1,10 @@
 """Gradient steps per second of MlpPolicy, ClassicTanhPolicy and ParamTanhPolicy, side by side.
 
 Rows for DDPG, TD3, SAC and TQC (TQC with sb3-contrib installed). SAC and TQC have the stochastic heads
-(``sb3_paramact.sac_policies``) and only the Mlp, Mlp A/A, Classic and ParamTanh variants (the plain, floor
+(``sb3_paramact.sac.policies``) and only the Mlp, Mlp A/A, Classic and ParamTanh variants (the plain, floor
 and baseline variants are deterministic heads; their cells read n/a).
 
-The "plain" variants are the same policies with the heads of ``sb3_paramact.reference`` (separate
+The "plain" variants are the same policies with the heads of ``tests.oracle`` (separate
 ``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
 "Floor" is the least any learned head can cost: a ``ParamTanhPolicy`` whose head is ``tanh(scale * x)``,
 one parameter tensor of ``n`` numbers and one extra op (Adam and the soft update still loop over the
@@ -47,8 +47,8 @@ import torch as th
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_paramact.policies import ClassicTanhPolicy, ParamTanhPolicy, _HeadPolicy
-from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
+from sb3_paramact.td3.policies import ClassicTanhPolicy, ParamTanhPolicy, _HeadPolicy
+from tests.oracle import PlainClassicTanh, PlainParamTanh
 
 
 def with_head(policy_class: type[_HeadPolicy], make_head: Callable[[Any], th.nn.Module], name: str) -> type:

@@ -14,9 +14,9 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.noise import NormalActionNoise
 
 import sb3_paramact  # noqa: F401  (registers "ParamTanhPolicy")
-from sb3_paramact.evaluation import evaluate_episodes
-from sb3_paramact.finetune import freeze_trunk, trainable_parameter_counts
-from sb3_paramact.wrappers import ActuatorResponseWrapper
+from sb3_paramact.common.evaluation import evaluate_episodes
+from sb3_paramact.common.wrappers import ActuatorResponseWrapper
+from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts
 
 
 @dataclass

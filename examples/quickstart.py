@@ -19,7 +19,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_paramact  # noqa: F401  (registers "ParamTanhPolicy" and the other policy names)
-from sb3_paramact.policies import has_param_head
+from sb3_paramact.heads.policy import has_param_head
 
 
 @dataclass

@@ -18,7 +18,7 @@ from stable_baselines3 import DDPG
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.callbacks import ParamActivationCallback
+from sb3_paramact.common.callbacks import ParamActivationCallback
 
 
 @dataclass

@@ -2,16 +2,32 @@
 
 Importing the package registers the policy names on ``TD3``, ``DDPG`` and ``SAC`` (and so on the CAPS
 algorithms, which share their aliases), and on sb3-contrib's ``TQC`` when sb3-contrib is installed (its
-policies are in :mod:`sb3_paramact.tqc_policies`). ``CAPSTQC`` is imported on first use, as it needs
-sb3-contrib (the ``contrib`` extra).
+policies are in :mod:`sb3_paramact.tqc.policies`). ``CAPSTQC`` is imported on first use, as it needs
+sb3-contrib (the ``contrib`` extra). The module paths of releases 0.1.0 and 0.2.0 (``sb3_paramact.policies``,
+...), which saved model files name, stay importable (:mod:`sb3_paramact._moved`).
+
+The package by concern: ``heads`` (the layers, their options, freezing, the lock/unlock schedule), ``td3``,
+``sac``, ``tqc`` (each family's policies), ``caps``, ``common`` (callback, evaluation, safe loading, actuator
+wrappers), ``export``, ``zoo`` (registry, rl-zoo3), ``experiments`` (``compare``, ``adapt``, statistics);
+``algorithms`` is the one table of algorithm names, ``cli`` the ``sb3-paramact`` command.
 """
 
 from typing import Any
 
-from sb3_paramact.aliases import register_policies
+from sb3_paramact import _moved
+from sb3_paramact.algorithms import register_policies
 from sb3_paramact.caps import CAPSDDPG, CAPSSAC, CAPSTD3
-from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
-from sb3_paramact.policies import (
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
+from sb3_paramact.heads.options import HeadOptions
+from sb3_paramact.heads.schedule import LockUnlockSchedule
+from sb3_paramact.sac.policies import (
+    SAC_POLICY_ALIASES,
+    ClassicTanhSACPolicy,
+    ParamTanhSACPolicy,
+    StochasticClassicTanhActor,
+    StochasticParamTanhActor,
+)
+from sb3_paramact.td3.policies import (
     POLICY_ALIASES,
     ClassicTanhActor,
     ClassicTanhPolicy,
@@ -22,23 +38,16 @@ from sb3_paramact.policies import (
     ParamTanhActor,
     ParamTanhPolicy,
 )
-from sb3_paramact.sac_policies import (
-    SAC_POLICY_ALIASES,
-    ClassicTanhSACPolicy,
-    ParamTanhSACPolicy,
-    StochasticClassicTanhActor,
-    StochasticParamTanhActor,
-)
-from sb3_paramact.schedule import LockUnlockSchedule
 
 __version__ = "0.2.0"
 
+_moved.install()
 register_policies()
 
 
 def __getattr__(name: str) -> Any:
     if name == "CAPSTQC":
-        from sb3_paramact.extras import import_extra
+        from sb3_paramact.common.extras import import_extra
 
         return import_extra("sb3_paramact.caps.tqc", "contrib", "CAPSTQC").CAPSTQC
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -56,6 +65,7 @@ __all__ = [
     "ClassicTanhSACPolicy",
     "CnnClassicTanhPolicy",
     "CnnParamTanhPolicy",
+    "HeadOptions",
     "LockUnlockSchedule",
     "MultiInputClassicTanhPolicy",
     "MultiInputParamTanhPolicy",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from sb3_paramact.extras import extra_error, report_missing_extra
+from sb3_paramact.common.extras import extra_error, report_missing_extra
 
 # command -> (module exposing ``main(argv: list[str] | None) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -23,11 +23,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "export a saved model's actor (head and action bounds included) to ONNX or TorchScript",
     ),
     "hyperparams": (
-        "sb3_paramact.hyperparams_command",
+        "sb3_paramact.zoo.hyperparams_command",
         "print the packaged rl-zoo3 hyperparameter files (paths, env ids, settings)",
     ),
     "zoo": (
-        "sb3_paramact.zoo",
+        "sb3_paramact.zoo.command",
         "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_ddpg, caps_sac, caps_td3, caps_tqc) added",
     ),
 }

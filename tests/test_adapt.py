@@ -21,7 +21,7 @@ QUICK = ["--preset", "quick", "--gain", "0.5", "--bias", "0.1"]
 
 def run_cli(*args: str, module: bool = False) -> subprocess.CompletedProcess[str]:
     command = (
-        [sys.executable, "-m", "sb3_paramact.adapt"]
+        [sys.executable, "-m", "sb3_paramact", "adapt"]
         if module
         else [str(Path(sys.executable).parent / "sb3-paramact"), "adapt"]
     )
@@ -125,7 +125,7 @@ def test_a_model_replaced_at_the_same_path_makes_its_cells_stale(
     from stable_baselines3 import DDPG
 
     from sb3_paramact.experiments.common.records import _canonical, sha256
-    from sb3_paramact.registry import build_model, load_hyperparams
+    from sb3_paramact.zoo.registry import build_model, load_hyperparams
 
     model, out = tmp_path / "M.zip", tmp_path / "out"
     settings = load_hyperparams("ddpg", "Pendulum-v1", "classic", {"policy_kwargs": {"net_arch": [8]}})
@@ -342,7 +342,7 @@ def test_models_from_takes_only_what_the_grid_has(compare_grid: Path, tmp_path: 
     with pytest.raises(SystemExit):
         main([*QUICK, "--models-from", str(tmp_path), "--out", str(tmp_path / "c")])
     seeds = subprocess.run(
-        [sys.executable, "-m", "sb3_paramact.adapt", *QUICK, "--seeds", "0,5", "--models-from", str(compare_grid),
+        [sys.executable, "-m", "sb3_paramact", "adapt", *QUICK, "--seeds", "0,5", "--models-from", str(compare_grid),
          "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert seeds.returncode == 2 and "--seeds [5] have no finished run of every variant" in seeds.stderr

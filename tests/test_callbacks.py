@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.callbacks import CURVES_TAG, SMOOTHNESS_TAGS, ParamActivationCallback, scalar_tags
+from sb3_paramact.common.callbacks import CURVES_TAG, SMOOTHNESS_TAGS, ParamActivationCallback, scalar_tags
 
 TINY = dict(net_arch=[8])
 NO_HEAD_MESSAGE = "no parameterised activation head"
@@ -236,7 +236,7 @@ def test_rl_zoo3_yaml_callback(tmp_path: Path) -> None:
         '  policy_kwargs: "dict(net_arch=[8])"\n'
         "  learning_starts: 50\n"
         "  callback:\n"
-        "    - sb3_paramact.callbacks.ParamActivationCallback: {actuator_names: [torque], log_freq: 100, "
+        "    - sb3_paramact.common.callbacks.ParamActivationCallback: {actuator_names: [torque], log_freq: 100, "
         "figure_freq: 150}\n"
     )
     command = [

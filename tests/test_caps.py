@@ -26,7 +26,7 @@ from sb3_paramact.caps import (
     mean_action_distance,
     perturb_observations,
 )
-from sb3_paramact.registry import (
+from sb3_paramact.zoo.registry import (
     ALGO_CLASSES,
     CAPS_ALGO_OF,
     allowed_keys,

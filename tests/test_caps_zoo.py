@@ -17,11 +17,11 @@ import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact.caps import CAPS_ALGOS, CAPS_DEFAULTS
-from sb3_paramact.registry import load_hyperparams
-from sb3_paramact.zoo import main as zoo_main
+from sb3_paramact.zoo.command import main as zoo_main
+from sb3_paramact.zoo.registry import load_hyperparams
 
 ENV_ID = "Pendulum-v1"
-CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 TIMEOUT = 240
 # algo -> (how the user starts it, policy switch, one CAPS override)
@@ -31,7 +31,7 @@ RUNS: dict[str, tuple[list[str], str, str]] = {
         "ClassicTanhPolicy",
         "caps_spatial_std:0.2",
     ),
-    "caps_td3": ([sys.executable, "-m", "sb3_paramact.zoo", "train"], "MlpPolicy", "caps_temporal_weight:3.0"),
+    "caps_td3": ([sys.executable, "-m", "sb3_paramact.zoo.command", "train"], "MlpPolicy", "caps_temporal_weight:3.0"),
 }
 
 

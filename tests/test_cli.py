@@ -11,11 +11,12 @@ from pathlib import Path
 import pytest
 
 import sb3_paramact
-from sb3_paramact import cli, hyperparams_command
+from sb3_paramact import cli
+from sb3_paramact.common.extras import EXTRA_OF_MODULE
 from sb3_paramact.experiments.adapt import command as adapt_command
 from sb3_paramact.experiments.compare import command as compare_command
 from sb3_paramact.export import command as export_command
-from sb3_paramact.extras import EXTRA_OF_MODULE
+from sb3_paramact.zoo import hyperparams_command
 from tests.blocking import run_command_without, run_without
 
 Main = Callable[[list[str] | None], int]
@@ -90,8 +91,8 @@ def test_version_is_the_package_version_written_once() -> None:
 
 
 def test_help_texts_and_the_compare_page_name_every_algorithm_a_command_takes() -> None:
-    from sb3_paramact.registry import KNOWN_ALGOS
-    from sb3_paramact.zoo import zoo_caps_algos
+    from sb3_paramact.zoo.command import zoo_caps_algos
+    from sb3_paramact.zoo.registry import KNOWN_ALGOS
 
     zoo_line = next(line for line in cli._usage().splitlines() if line.strip().startswith("zoo"))
     assert all(name in zoo_line for name in zoo_caps_algos())
@@ -178,6 +179,6 @@ def test_the_extras_map_names_the_extras_of_pyproject() -> None:
 
 
 def test_the_zoo_usage_names_are_the_algorithms_it_adds() -> None:
-    from sb3_paramact.zoo import ZOO_ALGO_NAMES, zoo_caps_algos
+    from sb3_paramact.zoo.command import ZOO_ALGO_NAMES, zoo_caps_algos
 
     assert sorted(ZOO_ALGO_NAMES) == sorted(zoo_caps_algos())

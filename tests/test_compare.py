@@ -36,7 +36,7 @@ TINY = [
     "--eval-episodes", "2",
     "--set", "learning_starts=100",
     "--set", "policy_kwargs={net_arch: [8]}",
-    "--set", "callback=[{sb3_paramact.callbacks.ParamActivationCallback: "
+    "--set", "callback=[{sb3_paramact.common.callbacks.ParamActivationCallback: "
     "{log_freq: 100, figure_freq: 150, actuator_names: [torque]}}]",
     "--bootstrap-reps", "200",
 ]  # fmt: skip
@@ -51,7 +51,7 @@ def test_tiny_grid_end_to_end_with_interruption(tmp_path: Path) -> None:
     command = [
         sys.executable,
         "-m",
-        "sb3_paramact.compare",
+        "sb3_paramact.experiments.compare",
         *TINY,
         "--workers",
         "1",
@@ -329,7 +329,7 @@ def test_the_field_s_variants_run_beside_the_paper_s_pair(tmp_path: Path) -> Non
     assert records["param-caps"]["config"]["settings"]["caps_temporal_weight"] > 0
     assert records["mlp"]["policy_class"] == "TD3Policy"
     callbacks = records["param-lockstep"]["config"]["settings"]["callback"]
-    assert {"sb3_paramact.schedule.LockUnlockSchedule": {"trunk_steps": 20, "head_steps": 20}} in callbacks
+    assert {"sb3_paramact.heads.schedule.LockUnlockSchedule": {"trunk_steps": 20, "head_steps": 20}} in callbacks
     model = tmp_path / "runs" / records["param-caps"]["run_id"] / "best_model.zip"
     from sb3_paramact.caps import CAPSDDPG
 
@@ -414,7 +414,7 @@ def test_the_paper_s_training_regime_cuts_training_episodes_as_a_time_limit(tmp_
     """Training episodes end at --train-episode-steps with a truncation (bootstrapped, not terminal); the
     evaluation and test episodes keep their own cap."""
     from sb3_paramact.experiments.compare.worker import training_env
-    from sb3_paramact.registry import build_model
+    from sb3_paramact.zoo.registry import build_model
 
     options = "--preset quick --seeds 0, --n-timesteps 130 --train-episode-steps 30 --max-steps 50 --variants param"
     settings = ["--set", "learning_starts=40", "--set", "policy_kwargs={net_arch: [8]}"]
@@ -432,7 +432,7 @@ def test_the_paper_s_training_regime_cuts_training_episodes_as_a_time_limit(tmp_
     assert not (buffer.dones * (1 - buffer.timeouts))[: buffer.pos].any()
     assert buffer.sample(buffer.pos).dones.sum() == 0
     # The test protocol is unchanged: an episode runs to --max-steps, past the training cut.
-    from sb3_paramact.evaluation import evaluate_episodes
+    from sb3_paramact.common.evaluation import evaluate_episodes
 
     [result] = evaluate_episodes(model, spec.env_id, [0], max_steps=spec.max_steps)
     assert result.length == 50

@@ -8,7 +8,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.distributions import StateDependentNoiseDistribution
 
-from sb3_paramact.distributions import (
+from sb3_paramact.heads.distributions import (
     ParamSquashedGaussianDistribution,
     log_abs_det_jacobian,
     squash_actions,

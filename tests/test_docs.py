@@ -90,7 +90,7 @@ PARSERS = {
     "compare": "sb3_paramact.experiments.compare.command:build_parser",
     "adapt": "sb3_paramact.experiments.adapt.command:build_parser",
     "export": "sb3_paramact.export.command:build_parser",
-    "hyperparams": "sb3_paramact.hyperparams_command:_parser",
+    "hyperparams": "sb3_paramact.zoo.hyperparams_command:_parser",
 }
 
 

@@ -8,8 +8,8 @@ import pytest
 from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.envs import SimpleMultiObsEnv
 
-from sb3_paramact.evaluation import evaluate_episodes
-from sb3_paramact.wrappers import ActuatorResponseWrapper
+from sb3_paramact.common.evaluation import evaluate_episodes
+from sb3_paramact.common.wrappers import ActuatorResponseWrapper
 
 SEEDS = [5, 6, 7, 8, 9, 5]
 

@@ -642,7 +642,7 @@ def test_cli_reports_what_it_wrote(tmp_path: Path, capsys: pytest.CaptureFixture
     assert cli_main(args) == 0
     printed = capsys.readouterr().out
     assert f"wrote {out} (onnx, opset {ONNX_OPSET}; inputs: obs ('batch', 3) float32; outputs: action, k, x0" in printed
-    assert json.loads(json.dumps(read_metadata(out)))["policy_class"] == "sb3_paramact.policies.ParamTanhPolicy"
+    assert json.loads(json.dumps(read_metadata(out)))["policy_class"] == "sb3_paramact.td3.policies.ParamTanhPolicy"
 
 
 def test_example_runs(tmp_path: Path) -> None:

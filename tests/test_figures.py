@@ -9,6 +9,7 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from sb3_paramact.common.plotting import png_bytes, robust_limits
 from sb3_paramact.experiments.adapt.report import adapt_figure
 from sb3_paramact.experiments.compare.figures import (
     LABELS,
@@ -17,7 +18,6 @@ from sb3_paramact.experiments.compare.figures import (
     rewards_figure,
     training_figure,
 )
-from sb3_paramact.plotting import png_bytes, robust_limits
 
 SEEDS = (0, 1, 2)
 

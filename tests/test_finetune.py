@@ -15,7 +15,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 import sb3_paramact  # registers the policy names
-from sb3_paramact.finetune import (
+from sb3_paramact.heads.freezing import (
     freeze_head,
     freeze_trunk,
     frozen_part,

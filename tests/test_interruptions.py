@@ -39,7 +39,7 @@ TINY = [
 
 
 def compare_command(out: Path, *args: str) -> list[str]:
-    return [sys.executable, "-m", "sb3_paramact.compare", *TINY, *args, "--out", str(out)]
+    return [sys.executable, "-m", "sb3_paramact", "compare", *TINY, *args, "--out", str(out)]
 
 
 def environment(tmp: Path) -> dict[str, str]:

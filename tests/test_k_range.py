@@ -9,9 +9,9 @@ import pytest
 import torch as th
 from stable_baselines3 import DDPG, TD3
 
-import sb3_paramact.layers
-import sb3_paramact.policies
-from sb3_paramact.layers import K_MAX_LIMIT, ParamTanh, check_k_range
+import sb3_paramact.heads.layers
+import sb3_paramact.td3.policies
+from sb3_paramact.heads.layers import K_MAX_LIMIT, ParamTanh, check_k_range
 
 
 @pytest.mark.parametrize(
@@ -69,19 +69,3 @@ def test_largest_allowed_slope_trains_without_nan(algo: type[TD3]) -> None:
     actions, _ = model.predict(obs, deterministic=True)
     assert np.isfinite(actions).all()
     assert all(th.isfinite(p).all() for p in model.policy.parameters())
-
-
-def test_k_range_is_validated_once_per_head(monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[Any] = []
-    original = check_k_range
-
-    def counting(k_range: Any, k_init: float) -> tuple[float, float]:
-        calls.append(k_range)
-        return original(k_range, k_init)
-
-    for module in (sb3_paramact.layers, sb3_paramact.policies):
-        monkeypatch.setattr(module, "check_k_range", counting)
-    model = TD3("ParamTanhPolicy", "Pendulum-v1", policy_kwargs={"net_arch": [8], "k_range": [0.2, 9]}, device="cpu")
-    assert len(calls) == 2  # the actor's head and the target's head, nothing else
-    assert model.policy.k_range == model.actor.k_range == (0.2, 9.0)
-    assert model.policy._get_constructor_parameters()["k_range"] == (0.2, 9.0)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_paramact.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
-from sb3_paramact.reference import PlainClassicTanh, PlainParamTanh
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh, param_sigmoid, param_tanh
+from tests.oracle import PlainClassicTanh, PlainParamTanh
 
 
 def test_param_tanh_hand_values() -> None:

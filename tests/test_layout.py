@@ -17,9 +17,9 @@ from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.save_util import load_from_zip_file
 
 import sb3_paramact  # noqa: F401
-from sb3_paramact.layers import ClassicTanh, ParamTanh
-from sb3_paramact.layout import upgrade_optimizer_state
-from sb3_paramact.reference import PlainParamTanh
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
+from sb3_paramact.heads.layout import upgrade_optimizer_state
+from tests.oracle import PlainParamTanh
 
 DATA = Path(__file__).parent / "data"
 MODELS = {"td3_ParamTanhPolicy": TD3, "td3_ParamTanhPolicy_features": TD3, "ddpg_ClassicTanhPolicy": DDPG}

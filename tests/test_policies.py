@@ -17,7 +17,7 @@ from stable_baselines3.td3.policies import TD3Policy
 
 import sb3_paramact
 from sb3_paramact import ClassicTanhActor, ParamTanhActor, ParamTanhPolicy
-from sb3_paramact.policies import POLICY_ALIASES
+from sb3_paramact.td3.policies import POLICY_ALIASES
 from tests.envs import BoundsEnv
 
 ALGOS = [TD3, DDPG]

@@ -16,9 +16,9 @@ from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckA
 from torch import nn
 
 from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy
-from sb3_paramact.callbacks import ParamActivationCallback
 from sb3_paramact.caps import CAPSDDPG, CAPSTD3
-from sb3_paramact.registry import (
+from sb3_paramact.common.callbacks import ParamActivationCallback
+from sb3_paramact.zoo.registry import (
     KNOWN_ALGOS,
     VARIANTS,
     build_callbacks,
@@ -42,7 +42,7 @@ ALGOS = {"ddpg": DDPG, "td3": TD3, "caps_ddpg": CAPSDDPG, "caps_td3": CAPSTD3}
 # The paper's settings are those of the deterministic algorithms; SAC/TQC's (rl-zoo3's) are in test_sac_policies.
 PAPER_ALGOS = tuple(ALGOS)
 TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500, "batch_size": 16}
-CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
 
 
 @pytest.fixture(autouse=True)
@@ -239,7 +239,7 @@ def test_build_model_sizes_the_noise_to_the_env() -> None:
 
 
 def test_build_model_keys() -> None:
-    settings = {"policy": "sb3_paramact.policies.ParamTanhPolicy", "policy_kwargs": "dict(net_arch=[8])"}
+    settings = {"policy": "sb3_paramact.td3.policies.ParamTanhPolicy", "policy_kwargs": "dict(net_arch=[8])"}
     # Zoo-only keys are ignored; settings need no n_timesteps here.
     model = build_model("ddpg", "Pendulum-v1", {**settings, "n_envs": 1, "normalize": False, "callback": None})
     assert type(model.policy) is ParamTanhPolicy and model.action_noise is None
@@ -274,6 +274,6 @@ def test_build_callbacks_forms() -> None:
     with pytest.raises(ValueError, match=r"callback 'sb3_paramact\.nothing\.Here' cannot be imported"):
         build_callbacks({"callback": "sb3_paramact.nothing.Here"})
     with pytest.raises(TypeError, match="is not a stable_baselines3 BaseCallback"):
-        build_callbacks({"callback": "sb3_paramact.policies.ParamTanhPolicy"})
+        build_callbacks({"callback": "sb3_paramact.td3.policies.ParamTanhPolicy"})
     with pytest.raises(ValueError, match="callback must be a dotted class path"):
         build_callbacks({"callback": [{"a.B": {}, "c.D": {}}]})

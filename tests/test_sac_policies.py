@@ -20,13 +20,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.sac.policies import SACPolicy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_paramact.aliases import policy_variant
-from sb3_paramact.callbacks import ParamActivationCallback
-from sb3_paramact.finetune import freeze_trunk, is_trunk_frozen, trainable_parameter_counts, unfreeze
-from sb3_paramact.policies import has_param_head
-from sb3_paramact.registry import build_model, load_hyperparams
-from sb3_paramact.sac_policies import SAC_POLICY_ALIASES, StochasticClassicTanhActor, StochasticParamTanhActor
-from sb3_paramact.tqc_policies import TQC_POLICY_ALIASES
+from sb3_paramact.algorithms import policy_variant
+from sb3_paramact.common.callbacks import ParamActivationCallback
+from sb3_paramact.heads.freezing import freeze_trunk, is_trunk_frozen, trainable_parameter_counts, unfreeze
+from sb3_paramact.heads.policy import has_param_head
+from sb3_paramact.sac.policies import SAC_POLICY_ALIASES, StochasticClassicTanhActor, StochasticParamTanhActor
+from sb3_paramact.tqc.policies import TQC_POLICY_ALIASES
+from sb3_paramact.zoo.registry import build_model, load_hyperparams
 
 ALGOS: list[type[OffPolicyAlgorithm]] = [SAC, TQC]
 ALIASES = {SAC: SAC_POLICY_ALIASES, TQC: TQC_POLICY_ALIASES}
@@ -391,7 +391,7 @@ def test_import_without_sb3_contrib() -> None:
         "import sys; sys.modules['sb3_contrib'] = None\n"
         "import sb3_paramact\n"
         "from stable_baselines3 import SAC\n"
-        "from sb3_paramact.registry import KNOWN_ALGOS\n"
+        "from sb3_paramact.zoo.registry import KNOWN_ALGOS\n"
         "print(SAC.policy_aliases['ParamTanhPolicy'].__name__, ' '.join(KNOWN_ALGOS))\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)

@@ -20,8 +20,8 @@ from stable_baselines3 import DDPG, TD3
 from torch import nn
 
 import sb3_paramact
-from sb3_paramact.finetune import freeze_trunk
-from sb3_paramact.safe_load import file_algorithms, load_weights, safe_load
+from sb3_paramact.common.safe_load import file_algorithms, load_weights, safe_load
+from sb3_paramact.heads.freezing import freeze_trunk
 
 DATA = Path(__file__).resolve().parent / "data"
 OBS = np.random.default_rng(0).normal(size=(16, 3)).astype(np.float32)

@@ -10,7 +10,7 @@ from stable_baselines3.common.logger import HumanOutputFormat
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecTransposeImage
 
 from sb3_paramact import ParamTanhPolicy
-from sb3_paramact.sb3_compat import PRIVATE_MEMBERS, keep_float64_observations, require, stdout_key, wrap_env
+from sb3_paramact.common.sb3_compat import PRIVATE_MEMBERS, keep_float64_observations, require, stdout_key, wrap_env
 
 
 class ImageEnv(gym.Env[np.ndarray, np.ndarray]):

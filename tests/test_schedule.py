@@ -17,8 +17,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
 import sb3_paramact
-from sb3_paramact.finetune import frozen_part, head_parameters, trunk_parameters
-from sb3_paramact.schedule import LockUnlockSchedule
+from sb3_paramact.heads.freezing import frozen_part, head_parameters, trunk_parameters
+from sb3_paramact.heads.schedule import LockUnlockSchedule
 
 MODEL_LIST = [TD3, DDPG]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
@@ -121,9 +121,9 @@ RESUME = textwrap.dedent(
     import torch as th
     from stable_baselines3 import DDPG, TD3
     import sb3_paramact
-    from sb3_paramact.finetune import frozen_part, head_parameters, trunk_parameters
-    from sb3_paramact.safe_load import safe_load
-    from sb3_paramact.schedule import LockUnlockSchedule
+    from sb3_paramact.heads.freezing import frozen_part, head_parameters, trunk_parameters
+    from sb3_paramact.common.safe_load import safe_load
+    from sb3_paramact.heads.schedule import LockUnlockSchedule
 
     algo = {"TD3": TD3, "DDPG": DDPG}[sys.argv[2]]
     if sys.argv[3] == "safe":
@@ -182,7 +182,7 @@ Pendulum-v1:
   buffer_size: 1000
   batch_size: 32
   callback:
-    - sb3_paramact.schedule.LockUnlockSchedule:
+    - sb3_paramact.heads.schedule.LockUnlockSchedule:
         trunk_steps: 100
         head_steps: 100
         verbose: 1

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sb3_paramact.sequential import (
+from sb3_paramact.experiments.sequential import (
     HELD,
     HELD_LARGER,
     HELD_SMALLER,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_paramact import registry
+from sb3_paramact.common.smoothness import MIN_STEPS, caps_smoothness, mean_abs_delta
 from sb3_paramact.experiments.adapt import command as adapt_command
 from sb3_paramact.experiments.adapt.cells import PretrainTask, execute_pretrain
 from sb3_paramact.experiments.adapt.command import build_parser as adapt_parser
@@ -24,7 +24,7 @@ from sb3_paramact.experiments.compare.command import build_parser, grid_from_arg
 from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
 from sb3_paramact.experiments.compare.worker import CompareTask, execute_task
-from sb3_paramact.smoothness import MIN_STEPS, caps_smoothness, mean_abs_delta
+from sb3_paramact.zoo import registry
 
 #: A grid that check_buildable builds in a moment; nothing here trains.
 SMALL = ["--seeds", "1", "--set", "learning_starts=100", "--set", "policy_kwargs={net_arch: [8]}"]

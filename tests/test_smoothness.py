@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_paramact.smoothness import caps_smoothness, mean_abs_delta
+from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
 
 N_STEPS = 64
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sb3_paramact.stats import (
+from sb3_paramact.experiments.stats import (
     BootstrapInterval,
     MeanStd,
     compare_variants,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from sb3_paramact.wrappers import ActuatorResponseWrapper, lag_coefficient, parse_per_actuator
+from sb3_paramact.common.wrappers import ActuatorResponseWrapper, lag_coefficient, parse_per_actuator
 
 
 class RecordingEnv(gym.Env):

@@ -24,18 +24,19 @@ from stable_baselines3 import DDPG, SAC, TD3
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy, ParamTanhSACPolicy
-from sb3_paramact.hyperparams_command import main as hyperparams_main
-from sb3_paramact.registry import KNOWN_ALGOS, VARIANTS, hyperparams_dir, hyperparams_file, load_hyperparams
-from sb3_paramact.tqc_policies import ClassicTanhTQCPolicy
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.tqc.policies import ClassicTanhTQCPolicy
+from sb3_paramact.zoo.hyperparams_command import main as hyperparams_main
+from sb3_paramact.zoo.registry import KNOWN_ALGOS, hyperparams_dir, hyperparams_file, load_hyperparams
 
 ENV_ID = "Pendulum-v1"
 ALGOS = {"ddpg": DDPG, "td3": TD3}
 POLICIES = {"param": ParamTanhPolicy, "classic": ClassicTanhPolicy}
 # SAC and TQC: one run each (rl-zoo3's tuned settings; the registry's paper settings are DDPG/TD3's).
 STOCHASTIC_RUNS = {("sac", "param"): (SAC, ParamTanhSACPolicy), ("tqc", "classic"): (TQC, ClassicTanhTQCPolicy)}
-CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
 REPO = Path(__file__).resolve().parent.parent
-RUNS = [(algo, variant) for algo in ALGOS for variant in VARIANTS]  # ddpg, td3
+RUNS = [(algo, variant) for algo in ALGOS for variant in HEAD_VARIANTS]  # ddpg, td3
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 TIMEOUT = 240
 ZOO_ALGOS = ("ddpg", "td3", "sac", "tqc")  # rl-zoo3's own; CAPS runs through `sb3-paramact zoo` (test_caps_zoo.py)
@@ -99,7 +100,7 @@ def _train_args(algo: str, variant: str, conf_file: str, log_folder: Path, tenso
         f"callback:{_tiny_callback(algo)}",
     ]
     if variant == "classic":
-        params.append(f"policy:'{VARIANTS['classic']}'")  # the one switch of the README
+        params.append(f"policy:'{HEAD_VARIANTS['classic']}'")  # the one switch of the README
     # python -m rl_zoo3.train --algo ddpg --env Pendulum-v1 --conf-file <registry> --gym-packages sb3_paramact -tb <dir>
     return [
         *(sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", ENV_ID),
@@ -146,7 +147,7 @@ def test_train_saves_the_model_of_the_variant(zoo_runs: dict[tuple[str, str], Zo
     assert (model.learning_starts, model.buffer_size, model.batch_size) == (50, 1000, 64)
     assert model.policy.actor.optimizer.defaults["betas"] == (0.9, 0.999)
     saved = yaml.load((run.run_folder / ENV_ID / "config.yml").read_text(), Loader=_ZooConfigLoader)
-    assert saved["policy"] == VARIANTS[variant]
+    assert saved["policy"] == HEAD_VARIANTS[variant]
     assert (saved["noise_type"], saved["noise_std"]) == ("normal", 0.25)
 
 
@@ -277,7 +278,9 @@ def test_wheel_ships_the_registry(tmp_path: Path) -> None:
     install = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q", "--target", str(site)]
     result = _run([*install, str(wheel)], tmp_path)
     assert result.returncode == 0, _explain(result)
-    show = "import sb3_paramact, sb3_paramact.hyperparams_command as z; print(sb3_paramact.__file__); z.main(['ddpg'])"
+    show = (
+        "import sb3_paramact, sb3_paramact.zoo.hyperparams_command as z; print(sb3_paramact.__file__); z.main(['ddpg'])"
+    )
     result = subprocess.run(
         [sys.executable, "-c", show],
         cwd=tmp_path,

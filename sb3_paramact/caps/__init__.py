@@ -39,7 +39,7 @@ CAPS_ALGOS: dict[str, type[TD3]] = {"caps_ddpg": CAPSDDPG, "caps_td3": CAPSTD3}
 
 def __getattr__(name: str) -> Any:
     if name == "CAPSTQC":
-        from sb3_paramact.extras import import_extra
+        from sb3_paramact.common.extras import import_extra
 
         return import_extra("sb3_paramact.caps.tqc", "contrib", "CAPSTQC").CAPSTQC
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -35,7 +35,7 @@ from stable_baselines3.sac.policies import Actor as SACActor
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
-from sb3_paramact.policies import has_param_head
+from sb3_paramact.heads.policy import has_param_head
 
 ACTION_OUTPUT = "action"
 ACTIVATION_OUTPUTS: tuple[str, str] = ("k", "x0")

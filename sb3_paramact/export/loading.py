@@ -2,7 +2,7 @@
 
 The algorithm is read off the zip: the policy class stored in its ``data`` entry decides which class
 loads it. Like ``BaseAlgorithm.load``, this unpickles the file, which can run code from it: for a file of
-unknown origin pass ``safe_env`` (and ``algo``) to load it with :mod:`sb3_paramact.safe_load` instead.
+unknown origin pass ``safe_env`` (and ``algo``) to load it with :mod:`sb3_paramact.common.safe_load` instead.
 """
 
 from __future__ import annotations
@@ -15,38 +15,21 @@ from pathlib import Path
 from typing import Any
 
 import cloudpickle
-from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
-from stable_baselines3.sac.policies import SACPolicy
-from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_paramact.safe_load import file_algorithms, safe_load, stored_policy_reference, weights_only_reason
+from sb3_paramact.algorithms import algorithm_classes as all_algorithm_classes
+from sb3_paramact.common.safe_load import file_algorithms, safe_load, stored_policy_reference, weights_only_reason
 
 
 def algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
     """Algorithm name -> class, for the algorithms whose models can be exported (TQC when sb3-contrib is installed)."""
-    algos: dict[str, type[BaseAlgorithm]] = {"td3": TD3, "ddpg": DDPG, "sac": SAC}
-    try:
-        from sb3_contrib import TQC
-    except ImportError:
-        pass
-    else:
-        algos["tqc"] = TQC
-    return algos
+    return all_algorithm_classes(("td3", "ddpg", "sac", "tqc"))
 
 
 def _policy_bases() -> list[tuple[type, type[BaseAlgorithm]]]:
-    # TD3Policy covers DDPG too: DDPG subclasses TD3 and uses the same policies, so TD3.load reads its files.
-    bases: list[tuple[type, type[BaseAlgorithm]]] = [(TD3Policy, TD3), (SACPolicy, SAC)]
-    try:
-        from sb3_contrib import TQC
-        from sb3_contrib.tqc.policies import TQCPolicy
-    except ImportError:
-        pass
-    else:
-        bases.append((TQCPolicy, TQC))
-    return bases
+    # Each family's own MlpPolicy base; TD3's covers DDPG, which uses the same policies (TD3.load reads its files).
+    return [(algo.policy_aliases["MlpPolicy"], algo) for name, algo in algorithm_classes().items() if name != "ddpg"]
 
 
 def _read_data(path: Path) -> dict[str, Any]:
@@ -107,7 +90,7 @@ def algorithm_for(policy_class: type) -> type[BaseAlgorithm]:
 def check_algo_of_file(path: str | Path, algo: str, algorithms: dict[str, type[BaseAlgorithm]]) -> None:
     """Refuse a model file whose policy class belongs to another algorithm than ``algo``, before loading it.
 
-    The class is read off the file without unpickling (:func:`sb3_paramact.safe_load.file_algorithms`); a
+    The class is read off the file without unpickling (:func:`sb3_paramact.common.safe_load.file_algorithms`); a
     class registered on no algorithm (a custom policy) passes, and loading decides.
 
     :param path: A file written by ``model.save``
@@ -139,7 +122,7 @@ def load_model(path: str | Path, algo: str | None = None, safe_env: str | None =
 
     :param path: A file written by ``model.save``
     :param algo: Force the algorithm (one of :func:`algorithm_classes`); ``None`` reads it off the file
-    :param safe_env: Load without unpickling anything (:func:`sb3_paramact.safe_load.safe_load`), for a
+    :param safe_env: Load without unpickling anything (:func:`sb3_paramact.common.safe_load.safe_load`), for a
         file of unknown origin: the id of the gymnasium environment whose spaces the model has; needs ``algo``
     :raises FileNotFoundError: if the file does not exist
     :raises ValueError: for a non-zip, corrupt or non-model file, an unknown ``algo``, a file of another

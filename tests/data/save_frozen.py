@@ -15,7 +15,7 @@ import sys
 from stable_baselines3 import TD3
 
 import sb3_paramact  # registers the policy names
-from sb3_paramact.finetune import freeze_trunk
+from sb3_paramact.heads.freezing import freeze_trunk
 
 if __name__ == "__main__":
     print("sb3_paramact from", sb3_paramact.__file__)

@@ -9,7 +9,7 @@ import numpy as np
 from stable_baselines3 import DDPG, TD3
 
 import sb3_paramact  # noqa: F401
-from sb3_paramact.layers import ParamTanh
+from sb3_paramact.heads.layers import ParamTanh
 
 VERSION = ParamTanh._version
 OBS = np.random.default_rng(0).uniform(-1, 1, size=(16, 3)).astype(np.float32) * np.array([1, 1, 8], np.float32)

@@ -21,15 +21,15 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_paramact.evaluation import evaluate_episodes
+from sb3_paramact.common.evaluation import evaluate_episodes
+from sb3_paramact.common.wrappers import ActuatorResponseWrapper
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import Damage, RunStore, make_record, sha256
 from sb3_paramact.experiments.common.scratch import scratch_folder
-from sb3_paramact.finetune import freeze_trunk, trainable_parameter_counts, trunk_parameters
-from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model, make_action_noise
-from sb3_paramact.wrappers import ActuatorResponseWrapper
+from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts, trunk_parameters
+from sb3_paramact.zoo.registry import ALGO_CLASSES, build_callbacks, build_model, make_action_noise
 
 #: The fine-tuning arms; ``no_adaptation`` comes from the ``baseline`` cell.
 FINE_TUNING_ARMS: tuple[str, ...] = ("head_only", "full")

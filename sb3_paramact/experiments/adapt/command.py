@@ -5,7 +5,7 @@ given with ``--model``), then measure the deterministic test reward
 
 - before the change (the unchanged env) and right after it (the changed env, same weights);
 - while adapting on the changed env, every ``--eval-every`` steps up to ``--adapt-steps``, with
-  (a) head-only fine-tuning (:func:`sb3_paramact.finetune.freeze_trunk`: the head and the critic train),
+  (a) head-only fine-tuning (:func:`sb3_paramact.heads.freezing.freeze_trunk`: the head and the critic train),
   (b) full fine-tuning (everything trains) and (c) no adaptation (the unchanged weights; its reward is
   the right-after reward at every step, as the test episodes are deterministic).
 
@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.adapt.cells import (
     FINE_TUNING_ARMS,
     CellTask,
@@ -54,9 +55,8 @@ from sb3_paramact.experiments.common.backends import (
 from sb3_paramact.experiments.common.locks import holding
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
 from sb3_paramact.experiments.common.records import atomic_write_text
-from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
-from sb3_paramact.policies import VARIANTS
-from sb3_paramact.registry import KNOWN_ALGOS
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.zoo.registry import KNOWN_ALGOS
 
 #: The algorithms ``adapt`` fine-tunes (CAPS forms are trained by ``compare``).
 BASE_ALGOS: tuple[str, ...] = tuple(algo for algo in KNOWN_ALGOS if not algo.startswith("caps_"))
@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="presets: " + "; ".join(f"{name}: {preset.description}" for name, preset in PRESETS.items()),
     )
-    add_shared_options(parser, BASE_ALGOS, list(PRESETS), list(VARIANTS))
+    add_shared_options(parser, BASE_ALGOS, list(PRESETS), list(HEAD_VARIANTS))
     parser.set_defaults(preset=DEFAULT_PRESET)
     parser.add_argument("--env", default="Pendulum-v1", help="environment id (default Pendulum-v1)")
     parser.add_argument(
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.overrides = [*args.overrides, *args.hyperparams]
     try:
-        require_extra("experiments", ("sb3_paramact.stats",), "this command")  # scipy, for the report
+        require_extra("experiments", ("sb3_paramact.experiments.stats",), "this command")  # scipy, for the report
     except MissingExtraError as error:
         return report_missing_extra(parser.prog, error)
     try:

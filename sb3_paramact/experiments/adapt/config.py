@@ -9,15 +9,15 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_paramact.common.safe_load import file_algorithms
+from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actuator
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
 from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
-from sb3_paramact.policies import VARIANTS
-from sb3_paramact.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams, refuse_unapplied
-from sb3_paramact.safe_load import file_algorithms
-from sb3_paramact.wrappers import ActuatorResponseWrapper, parse_per_actuator
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.zoo.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams, refuse_unapplied
 
 #: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
 APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
@@ -33,12 +33,12 @@ def variant_of(model: Any) -> str:
     :raises ValueError: for a policy of neither kind
     """
     names = [name for name, cls in model.policy_aliases.items() if cls is type(model.policy)]
-    for variant, policy in VARIANTS.items():
+    for variant, policy in HEAD_VARIANTS.items():
         if any(name.endswith(policy) for name in names):
             return variant
     raise ValueError(
         f"the model's policy {type(model.policy).__name__} is neither a ParamTanh nor a ClassicTanh policy "
-        f"(the forms {sorted(VARIANTS.values())} of its algorithm)"
+        f"(the forms {sorted(HEAD_VARIANTS.values())} of its algorithm)"
     )
 
 
@@ -124,7 +124,7 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
         if record["kind"] != RECORD_KIND or config["algo"] != algo or config["env_id"] != env_id:
             continue
         variant, seed = config["variant"], str(config["seed"])
-        if variant not in VARIANTS:
+        if variant not in HEAD_VARIANTS:
             continue
         try:
             best = store.artifact(record, "best_model.zip")
@@ -139,7 +139,7 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
             raise ValueError(f"{option}: {path} is not a {variant!r} model, as its record says")
         found.setdefault(variant, {})[seed] = path
     if not found:
-        raise ValueError(f"{option} has no finished {algo} runs on {env_id} of the variants {list(VARIANTS)}")
+        raise ValueError(f"{option} has no finished {algo} runs on {env_id} of the variants {list(HEAD_VARIANTS)}")
     return found
 
 
@@ -158,8 +158,8 @@ def _grid_seeds(grid: dict[str, dict[str, str]], variants: list[str], seeds: tup
 
 def _variants(args: argparse.Namespace, models: Collection[str]) -> list[str]:
     if args.variants is None:
-        return [v for v in VARIANTS if v in models] if models else list(VARIANTS)
-    variants = list(parse_variants(args.variants, list(VARIANTS)))
+        return [v for v in HEAD_VARIANTS if v in models] if models else list(HEAD_VARIANTS)
+    variants = list(parse_variants(args.variants, list(HEAD_VARIANTS)))
     if models and set(variants) != set(models):
         raise ValueError(f"--variants {variants} does not match the variants of the models given {sorted(models)}")
     return variants

@@ -11,11 +11,11 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 
+from sb3_paramact.common.plotting import png_bytes
 from sb3_paramact.experiments.adapt.cells import ARMS
 from sb3_paramact.experiments.common.records import RunStore, atomic_write_bytes, atomic_write_text
-from sb3_paramact.plotting import png_bytes
-from sb3_paramact.policies import VARIANTS
-from sb3_paramact.stats import MeanStd, t_interval
+from sb3_paramact.experiments.stats import MeanStd, t_interval
+from sb3_paramact.heads.options import HEAD_VARIANTS
 
 
 def result_rows(config: dict[str, Any], store: RunStore) -> list[dict[str, Any]]:
@@ -169,7 +169,7 @@ def adapt_figure(config: dict[str, Any], rows: list[dict[str, Any]]) -> Figure:
             if len(handles) < len(ARMS) + 1:
                 handles.append(handle)
                 labels.append(label)
-        ax.set_title(f"{VARIANTS[variant]}", fontsize=9)
+        ax.set_title(f"{HEAD_VARIANTS[variant]}", fontsize=9)
         ax.set_xlabel("adaptation steps on the changed env")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("mean test reward")

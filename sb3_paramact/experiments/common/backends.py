@@ -5,7 +5,7 @@ it in a worker and returns a :class:`RunOutput` (it must not raise). Workers han
 bytes, so the same code serves Ray workers that do not share the driver's disk. Only the driver writes to
 the output folder, each file atomically and the run's record last (see :class:`RunStore`), so a kill at
 any moment leaves no half-written result, and a run counts as finished exactly when its record verifies.
-Each run is claimed before it starts (:mod:`~sb3_paramact.experiments.common.schedule`), so processes
+Each run is claimed before it starts (:mod:`~sb3_paramact.experiments.common.claiming`), so processes
 on one folder split its grid; local workers end with their driver (:mod:`~.pool`), and runs keep their
 temporary files in folders that go away however they end (:mod:`~.scratch`).
 """
@@ -26,10 +26,10 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 from sb3_paramact.experiments.common import scratch
+from sb3_paramact.experiments.common.claiming import Schedule
 from sb3_paramact.experiments.common.pool import run_pool
 from sb3_paramact.experiments.common.progress import Progress, StepReporter, StepSink
 from sb3_paramact.experiments.common.records import RunStore, WriteFailed, atomic_write_text
-from sb3_paramact.experiments.common.schedule import Schedule
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
 #: Seconds between two refreshes of the progress display while runs are going.

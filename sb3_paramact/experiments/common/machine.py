@@ -29,7 +29,7 @@ def library_versions() -> dict[str, str]:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "not installed"
-    from sb3_paramact.layers import ParamTanh  # here, as torch in machine_info: importing this module stays light
+    from sb3_paramact.heads.layers import ParamTanh  # here, as torch in machine_info: importing this module stays light
 
     versions["head-layout"] = str(ParamTanh._version)
     versions["sb3-paramact-commit"] = source_commit()

@@ -1,6 +1,6 @@
 """The actor variants the experiments compare: a policy, optionally with CAPS or the lock/unlock schedule.
 
-``param`` and ``classic`` are the paper's pair (:data:`sb3_paramact.policies.VARIANTS`); the others put
+``param`` and ``classic`` are the paper's pair (:data:`sb3_paramact.td3.policies.VARIANTS`); the others put
 the head beside the field's answers: SB3's plain ``MlpPolicy``, CAPS smoothing (Mysore et al. 2021) on
 each head, and the paper's future work, training that alternates between the trunk and the head.
 """
@@ -11,12 +11,12 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
-from sb3_paramact.policies import VARIANTS as HEAD_VARIANTS
-from sb3_paramact.registry import CAPS_ALGO_OF, load_hyperparams, validate_settings
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.zoo.registry import CAPS_ALGO_OF, load_hyperparams, validate_settings
 
 #: Fraction of the training budget that each phase of the ``*-lockstep`` variants lasts.
 LOCKSTEP_PHASE_FRACTION = 0.1
-LOCKSTEP_CALLBACK = "sb3_paramact.schedule.LockUnlockSchedule"
+LOCKSTEP_CALLBACK = "sb3_paramact.heads.schedule.LockUnlockSchedule"
 
 
 @dataclass(frozen=True)

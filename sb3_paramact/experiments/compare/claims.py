@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sb3_paramact.sequential import Design
+from sb3_paramact.experiments.sequential import Design
 
 #: Per-seed measures a claim can rest on (keys of the report's per-variant summary), with their names.
 MEASURES: dict[str, str] = {

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.common.options import (
     add_shared_options,
     check_out_dir,
@@ -27,8 +28,7 @@ from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
-from sb3_paramact.extras import MissingExtraError, report_missing_extra, require_extra
-from sb3_paramact.registry import KNOWN_ALGOS
+from sb3_paramact.zoo.registry import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
 
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as error:
         parser.error(str(error))
     try:
-        require_extra("experiments", ("sb3_paramact.stats", "rliable.library"), "this command")
+        require_extra("experiments", ("sb3_paramact.experiments.stats", "rliable.library"), "this command")
     except MissingExtraError as error:
         return report_missing_extra(parser.prog, error)
     from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message

@@ -17,10 +17,10 @@ from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from sb3_paramact.common.plotting import draw_activation_curves, progress_colorbar, robust_limits
 from sb3_paramact.experiments.common.variants import VARIANTS
-from sb3_paramact.layers import SQUASH_FUNCTIONS
-from sb3_paramact.plotting import draw_activation_curves, progress_colorbar, robust_limits
-from sb3_paramact.stats import t_interval
+from sb3_paramact.experiments.stats import t_interval
+from sb3_paramact.heads.layers import SQUASH_FUNCTIONS
 
 NEW, BASELINE = "param", "classic"
 LABELS = {name: variant.label for name, variant in VARIANTS.items()}

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
+from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import RunSpec
-from sb3_paramact.registry import check_buildable, known_envs, refuse_unapplied
-from sb3_paramact.smoothness import MIN_STEPS
+from sb3_paramact.zoo.registry import check_buildable, known_envs, refuse_unapplied
 
 
 def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:

@@ -16,14 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from sb3_paramact.common.plotting import png_bytes
 from sb3_paramact.experiments.common.compute import compute_log
 from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
 from sb3_paramact.experiments.compare.spec import RunSpec, open_store
 from sb3_paramact.experiments.compare.verdicts import DIGITS, judge, verdicts_section
-from sb3_paramact.plotting import png_bytes
-from sb3_paramact.stats import (
+from sb3_paramact.experiments.stats import (
     BootstrapInterval,
     MeanStd,
     compare_variants,

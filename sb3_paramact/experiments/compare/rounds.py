@@ -17,7 +17,7 @@ from sb3_paramact.experiments.common.records import RunStore
 from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, Claim, claim_for
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.spec import RunSpec
-from sb3_paramact.sequential import Design, Look, finished, looks_of
+from sb3_paramact.experiments.sequential import Design, Look, finished, looks_of
 
 #: The episode field each claim measure averages per seed.
 EPISODE_FIELD = {"seed_scores": "reward", "seed_caps_sm": "caps_sm", "seed_mean_abs_delta": "mean_abs_delta"}

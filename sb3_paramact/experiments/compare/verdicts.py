@@ -7,8 +7,8 @@ from dataclasses import asdict
 from typing import Any
 
 from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, MEASURES, Claim, claim_for
-from sb3_paramact.sequential import NOT_DECIDED, finished, looks_of
-from sb3_paramact.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed, welch_interval
+from sb3_paramact.experiments.sequential import NOT_DECIDED, finished, looks_of
+from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed, welch_interval
 
 #: Decimals of each measure's differences.
 DIGITS = {"seed_scores": 2, "seed_caps_sm": 4, "seed_mean_abs_delta": 4}

@@ -18,16 +18,16 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from sb3_paramact.evaluation import BatchedPolicy, evaluate_episodes
+from sb3_paramact.common.evaluation import BatchedPolicy, evaluate_episodes
+from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import make_record
 from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.experiments.compare.spec import RECORD_KIND, RunSpec
-from sb3_paramact.policies import has_param_head
-from sb3_paramact.registry import ALGO_CLASSES, build_callbacks, build_model
-from sb3_paramact.smoothness import caps_smoothness, mean_abs_delta
+from sb3_paramact.heads.policy import has_param_head
+from sb3_paramact.zoo.registry import ALGO_CLASSES, build_callbacks, build_model
 
 
 class BestCheckpointCallback(BaseCallback):

@@ -22,7 +22,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_paramact.sb3_compat import keep_float64_observations
+from sb3_paramact.common.sb3_compat import keep_float64_observations
 
 EnvWrapper = Callable[[gym.Env], gym.Env]
 

@@ -16,7 +16,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
-from sb3_paramact.layers import SquashFn
+from sb3_paramact.heads.layers import SquashFn
 
 N_CURVE_POINTS = 101
 #: The colour map of an activation curve's position in its episode (bright: start, dark: end).

@@ -1,7 +1,7 @@
 """Plain layer-by-layer versions of the two heads: the specification the fused heads are tested against.
 
-They have the same parameters as :class:`~sb3_paramact.layers.ParamTanh` and
-:class:`~sb3_paramact.layers.ClassicTanh` (in separate ``nn.Linear`` layers) and compute the same function
+They have the same parameters as :class:`~sb3_paramact.heads.layers.ParamTanh` and
+:class:`~sb3_paramact.heads.layers.ClassicTanh` (in separate ``nn.Linear`` layers) and compute the same function
 with ordinary autograd; ``benchmarks/throughput.py`` uses them to show what the fusion saves.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch as th
 from torch import nn
 
-from sb3_paramact.layers import SQUASH_FUNCTIONS, ClassicTanh, ParamTanh
+from sb3_paramact.heads.layers import SQUASH_FUNCTIONS, ClassicTanh, ParamTanh
 
 
 class PlainParamTanh(nn.Module):

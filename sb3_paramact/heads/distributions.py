@@ -45,7 +45,7 @@ from stable_baselines3.common.distributions import (
 )
 from torch import nn
 
-from sb3_paramact.layers import SQUASH_FUNCTIONS, SQUASHES
+from sb3_paramact.heads.layers import SQUASH_FUNCTIONS, SQUASHES
 
 LOG_2 = math.log(2.0)
 

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import stats as scipy_stats
 from scipy.optimize import brentq
 
-from sb3_paramact.stats import welch_se_df
+from sb3_paramact.experiments.stats import welch_se_df
 
 HELD = "held"
 HELD_SMALLER = "held, smaller than claimed"

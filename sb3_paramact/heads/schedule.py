@@ -6,7 +6,7 @@ from typing import Literal
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_paramact.finetune import freeze_head, freeze_trunk, frozen_part
+from sb3_paramact.heads.freezing import freeze_head, freeze_trunk, frozen_part
 
 Part = Literal["trunk", "head"]
 PARTS: tuple[str, ...] = ("trunk", "head")
@@ -23,20 +23,20 @@ class LockUnlockSchedule(BaseCallback):
 
     The env steps are counted by ``model.num_timesteps`` (those before ``learning_starts`` included). With
     ``start_with="trunk"``, the gradient steps that follow env steps ``1..trunk_steps`` train the trunk (and
-    its features extractor) with the head frozen (:func:`~sb3_paramact.finetune.freeze_head`), those after
+    its features extractor) with the head frozen (:func:`~sb3_paramact.heads.freezing.freeze_head`), those after
     steps ``trunk_steps + 1..trunk_steps + head_steps`` train the head with the trunk frozen
-    (:func:`~sb3_paramact.finetune.freeze_trunk`), and so on; ``start_with="head"`` swaps the order. The
+    (:func:`~sb3_paramact.heads.freezing.freeze_trunk`), and so on; ``start_with="head"`` swaps the order. The
     critic always trains. The frozen part's optimizer state waits for its next phase.
 
     The phase is a function of ``model.num_timesteps`` only, so a saved model (the file does not record what
     is frozen) resumes in its phase when it is loaded and trained on with the same schedule and
     ``learn(..., reset_num_timesteps=False)``. When training ends the current phase stays in effect.
 
-    Works with every model that :mod:`sb3_paramact.finetune` supports (TD3 and DDPG with a ParamTanh or
+    Works with every model that :mod:`sb3_paramact.heads.freezing` supports (TD3 and DDPG with a ParamTanh or
     ClassicTanh policy). In an rl-zoo3 YAML::
 
         callback:
-          - sb3_paramact.schedule.LockUnlockSchedule: {trunk_steps: 5000, head_steps: 5000}
+          - sb3_paramact.heads.schedule.LockUnlockSchedule: {trunk_steps: 5000, head_steps: 5000}
 
     :param trunk_steps: Env steps of each phase that trains the trunk (head frozen)
     :param head_steps: Env steps of each phase that trains the head (trunk frozen)
@@ -44,7 +44,7 @@ class LockUnlockSchedule(BaseCallback):
     :param sync_target: At each switch, set the target actor's newly frozen part to the actor's (by default
         the target keeps following the actor by Polyak averaging, as in plain training)
     :param freeze_shared_extractor: With ``share_features_extractor=True``, let the head phases freeze the
-        features extractor the critic shares (see :func:`~sb3_paramact.finetune.freeze_trunk`)
+        features extractor the critic shares (see :func:`~sb3_paramact.heads.freezing.freeze_trunk`)
     :param verbose: 1 prints each switch
     """
 

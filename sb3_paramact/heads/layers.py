@@ -5,21 +5,28 @@ Torch only: nothing here knows about SB3 or gymnasium.
 The heads are built from standard ``nn.Linear`` layers (layout 2): the k and x0 branches of
 :class:`ParamTanh` are one ``nn.Linear(b, 2n)`` (one weight and one bias tensor, since in small-network RL
 each extra parameter tensor costs time on every gradient step), the classic head two ``nn.Linear(n, n)``.
-Layout 1, one packed tensor per head, is converted on load (``sb3_paramact.layout``); the measurement
+Layout 1, one packed tensor per head, is converted on load (``sb3_paramact.heads.layout``); the measurement
 that chose the layout is in ``docs/performance.md``.
 """
 
 from __future__ import annotations
 
 import math
-import numbers
-from collections.abc import Callable, Mapping, Set
-from typing import Any, Literal
+from collections.abc import Callable
+from typing import Any
 
 import torch as th
 from torch import nn
 
-Squash = Literal["tanh", "sigmoid"]
+from sb3_paramact.heads.options import (
+    DEFAULT_K_RANGE,
+    K_MAX_LIMIT,
+    K_MIN_LIMIT,
+    SQUASHES,
+    HeadOptions,
+    Squash,
+    check_k_range,
+)
 
 
 def param_tanh(x: th.Tensor, k: th.Tensor, x0: th.Tensor) -> th.Tensor:
@@ -41,60 +48,7 @@ def param_sigmoid(x: th.Tensor, k: th.Tensor, x0: th.Tensor) -> th.Tensor:
 SquashFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
 #: Squash name (the heads' ``squash`` option) -> its function ``f(x, k, x0)``; the one map every module uses.
 SQUASH_FUNCTIONS: dict[str, SquashFn] = {"tanh": param_tanh, "sigmoid": param_sigmoid}
-SQUASHES: tuple[str, ...] = tuple(SQUASH_FUNCTIONS)
-
-
-#: Largest allowed ``k_max``. At ``k = 1e4`` the float32 ``tanh(k * (x - x0))`` is already a hard step outside
-#: ``|x - x0| < 1e-3`` (float32 ``tanh(z)`` rounds to exactly 1 for ``|z| > 9.02``), so larger slopes add nothing the
-#: actor can express; they only scale the ``k`` branch's gradient (``dk/dz`` up to ``(k_max - k_min) / 4``)
-#: toward float32 overflow (``3.4e38``), where ``k`` becomes ``inf`` and the action ``NaN``.
-K_MAX_LIMIT = 1e4
-#: Smallest allowed ``k_min``: the smallest normal float32, so that the head's ``k_min`` stays positive in float32.
-K_MIN_LIMIT = float(th.finfo(th.float32).tiny)
-
-
-def _number(value: object) -> float:
-    """``value`` as a float if it is a real number (not a bool or a string), else ``TypeError``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"not a real number: {value!r}")
-    return float(value)
-
-
-def check_k_range(k_range: tuple[float, float], k_init: float) -> tuple[float, float]:
-    """Validate ``k_range`` and ``k_init`` and return ``k_range`` as a tuple of two floats.
-
-    Allowed: ``K_MIN_LIMIT <= k_min < k_init < k_max <= K_MAX_LIMIT`` (``1.2e-38`` and ``1e4``), the slopes
-    the float32 head computes without overflow (see :data:`K_MAX_LIMIT`). The heads call it when they are
-    built; the policies and actors leave it to them.
-
-    :param k_range: ``(k_min, k_max)``: two real numbers, e.g. a tuple or list (a string is not a pair)
-    :param k_init: The slope at initialisation, a real number
-    :raises TypeError: if ``k_range`` is not a pair of numbers or ``k_init`` not a number.
-    :raises ValueError: unless all are finite and ``K_MIN_LIMIT <= k_min < k_init < k_max <= K_MAX_LIMIT``.
-    """
-    try:
-        if isinstance(k_range, str | bytes | Mapping | Set):  # iterable, but not a pair of numbers
-            raise TypeError
-        k_min, k_max = (_number(v) for v in k_range)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f"k_range must be a pair of numbers (k_min, k_max), got {k_range!r}") from error
-    try:
-        k_init = _number(k_init)
-    except TypeError as error:
-        raise TypeError(f"k_init must be a number, got {k_init!r}") from error
-    if not all(math.isfinite(v) for v in (k_min, k_max, k_init)):
-        raise ValueError(f"k_range and k_init must be finite, got k_range={k_range!r}, k_init={k_init!r}")
-    if not 0.0 < k_min < k_init < k_max:
-        raise ValueError(
-            f"k_range and k_init must satisfy 0 < k_min < k_init < k_max, got k_range={k_range!r}, k_init={k_init!r}"
-        )
-    if k_max > K_MAX_LIMIT or k_min < K_MIN_LIMIT:
-        raise ValueError(
-            f"k_range must lie within [{K_MIN_LIMIT:.4g}, {K_MAX_LIMIT:g}] (the slopes the float32 head computes "
-            f"without overflow: k_max <= {K_MAX_LIMIT:g}, k_min at least the smallest normal float32), "
-            f"got k_range={k_range!r}"
-        )
-    return k_min, k_max
+assert tuple(SQUASH_FUNCTIONS) == SQUASHES
 
 
 def _weight_normed(direction: th.Tensor, norm: th.Tensor) -> th.Tensor:
@@ -168,26 +122,28 @@ class ParamTanh(nn.Module):
         self,
         num_actuators: int,
         branch_features: int | None = None,
-        k_range: tuple[float, float] = (0.1, 25.0),
+        k_range: tuple[float, float] = DEFAULT_K_RANGE,
         k_init: float = 1.0,
         squash: Squash = "tanh",
         weight_norm: bool = False,
+        *,
+        options: HeadOptions | None = None,
     ) -> None:
         super().__init__()
-        if squash not in SQUASHES:
-            raise ValueError(f"squash must be one of {SQUASHES}, got {squash!r}")
+        if options is None:  # the head on its own: its arguments are checked here, once
+            options = HeadOptions(weight_norm=weight_norm, k_range=k_range, k_init=k_init, squash=squash)
         self.num_actuators = num_actuators
         self.branch_features = num_actuators if branch_features is None else branch_features
-        self.k_min, self.k_max = check_k_range(k_range, k_init)
-        self.k_init = float(k_init)
-        self.squash = squash
-        self.weight_norm = weight_norm
-        self._squash_fn = SQUASH_FUNCTIONS[squash]
+        self.k_min, self.k_max = options.k_range
+        self.k_init = options.k_init
+        self.squash = options.squash
+        self.weight_norm = options.weight_norm
+        self._squash_fn = SQUASH_FUNCTIONS[self.squash]
         # 0-d tensors: an op with a tensor operand is cheaper than one with a Python number (measured).
         self.register_buffer("_k_min", th.tensor(self.k_min), persistent=False)
         self.register_buffer("_k_span", th.tensor(self.k_max - self.k_min), persistent=False)
         inputs, units = self.branch_features, 2 * num_actuators
-        if weight_norm:
+        if self.weight_norm:
             self.direction = nn.Parameter(th.empty(inputs, units))
             self.norm = nn.Parameter(th.empty(1, units))
             self.bias = nn.Parameter(th.empty(units))
@@ -195,6 +151,16 @@ class ParamTanh(nn.Module):
             # skip_init: reset_parameters sets every value, so torch's random init would only use up RNG draws.
             self.branches = nn.utils.skip_init(nn.Linear, inputs, units)
         self.reset_parameters()
+
+    @classmethod
+    def from_options(cls, num_actuators: int, hidden_dim: int, options: HeadOptions) -> ParamTanh:
+        """The head of an actor with ``num_actuators`` outputs and ``hidden_dim`` units in its last hidden layer.
+
+        The branches read the pre-action (``num_actuators`` wide) or that hidden layer, as ``options.branch_from``
+        says; ``options`` were validated when made and are not checked again.
+        """
+        branch_features = num_actuators if options.branch_from == "pre_action" else hidden_dim
+        return cls(num_actuators, branch_features, options=options)
 
     def reset_parameters(self) -> None:
         """Reset both branches so that the head is ``tanh(k_init * x)`` (or its sigmoid form)."""
@@ -243,7 +209,7 @@ class ParamTanh(nn.Module):
     def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
         if not self.weight_norm:
             _upgrade_layout_1(state_dict, prefix, self.split_layout_1)
-            if f"{prefix}k_layer.weight" in state_dict:  # two nn.Linear branches, as in sb3_paramact.reference
+            if f"{prefix}k_layer.weight" in state_dict:  # two nn.Linear branches, as in tests.oracle
                 for name in ("weight", "bias"):
                     parts = [state_dict.pop(f"{prefix}{branch}.{name}") for branch in ("k_layer", "x0_layer")]
                     state_dict[f"{prefix}branches.{name}"] = th.cat(parts)
@@ -337,3 +303,19 @@ class ClassicTanh(nn.Module):
 
     def extra_repr(self) -> str:
         return f"num_actuators={self.num_actuators}, weight_norm={self.weight_norm}"
+
+
+__all__ = [
+    "DEFAULT_K_RANGE",
+    "K_MAX_LIMIT",
+    "K_MIN_LIMIT",
+    "SQUASHES",
+    "SQUASH_FUNCTIONS",
+    "ClassicTanh",
+    "ParamTanh",
+    "Squash",
+    "SquashFn",
+    "check_k_range",
+    "param_sigmoid",
+    "param_tanh",
+]

@@ -2,7 +2,7 @@
 
 The YAML files in ``hyperparams/`` are the ones rl-zoo3 reads with ``--conf-file``; this module reads the
 same files for experiments run from Python. It must not import ``rl_zoo3``
-(see :mod:`sb3_paramact.hyperparams_command`).
+(see :mod:`sb3_paramact.zoo.hyperparams_command`).
 """
 
 from __future__ import annotations
@@ -21,32 +21,20 @@ import numpy as np
 import torch as th
 import yaml
 from gymnasium import spaces
-from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
-from sb3_paramact.caps import CAPS_ALGOS, check_caps_arguments
-from sb3_paramact.policies import VARIANTS
+from sb3_paramact.algorithms import algorithm_classes
+from sb3_paramact.caps import check_caps_arguments
+from sb3_paramact.heads.options import HEAD_VARIANTS
 
-
-def _algo_classes() -> dict[str, type[Any]]:
-    classes: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
-    try:
-        from sb3_contrib import TQC
-    except ImportError:  # the optional "contrib" extra
-        return classes
-    classes["tqc"] = TQC
-    return classes
-
-
-#: Algorithm name -> class (an ``OffPolicyAlgorithm``); ``tqc`` (sb3-contrib's TQC) only with sb3-contrib.
+#: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
+#: ``tqc`` (sb3-contrib's TQC) only with sb3-contrib. From the one table, :data:`sb3_paramact.algorithms.ALGORITHMS`.
 #: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-# The CAPS algorithms (sb3_paramact.caps) are TD3/DDPG with the CAPS actor loss; each has its own YAML file.
-ALGO_CLASSES: dict[str, type[Any]] = {**_algo_classes(), **CAPS_ALGOS}
+ALGO_CLASSES: dict[str, type[Any]] = algorithm_classes(("ddpg", "td3", "sac", "tqc", "caps_ddpg", "caps_td3"))
 KNOWN_ALGOS: tuple[str, ...] = tuple(ALGO_CLASSES)
 CAPS_ALGO_OF: dict[str, str] = {"ddpg": "caps_ddpg", "td3": "caps_td3"}
 """The registry name of each base algorithm's CAPS version (same entries plus the ``caps_*`` keys)."""
@@ -104,9 +92,9 @@ def hyperparams_dir() -> Path:
 
     :raises FileNotFoundError: if neither exists (a broken installation)
     """
-    here = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     # Installed wheel: sb3_paramact/hyperparams; source checkout and editable install: <repo>/hyperparams.
-    candidates = (here / "hyperparams", here.parent / "hyperparams")
+    candidates = (package / "hyperparams", package.parent / "hyperparams")
     for candidate in candidates:
         if all((candidate / f"{algo}.yml").is_file() for algo in KNOWN_ALGOS):
             return candidate
@@ -167,7 +155,7 @@ def _check_keys(algo: str, keys: list[str], what: str) -> None:
             raise ValueError(f"{what} {key!r} is not a setting of {algo}: {_NOT_SETTINGS[key]}")
     unknown = sorted(key for key in keys if key not in allowed)
     if unknown:
-        caps_keys = algo not in CAPS_ALGOS and any(key.startswith("caps_") for key in unknown)
+        caps_keys = not algo.startswith("caps_") and any(key.startswith("caps_") for key in unknown)
         hint = f" (CAPS settings need algo 'caps_{algo}')" if caps_keys else ""
         raise ValueError(f"unknown {what}(s) {unknown} for {algo}{hint}; allowed: {sorted(allowed)}")
 
@@ -510,7 +498,7 @@ def load_hyperparams(
 
     :param algo: One of :data:`KNOWN_ALGOS`
     :param env_id: An env id of the registry, see :func:`known_envs`
-    :param variant: A key of :data:`VARIANTS`: ``"param"`` (ParamTanhPolicy) or ``"classic"`` (ClassicTanhPolicy)
+    :param variant: A key of :data:`HEAD_VARIANTS`: ``"param"`` (ParamTanhPolicy) or ``"classic"`` (ClassicTanhPolicy)
     :param overrides: Settings to replace or add: constructor arguments of the algorithm or rl-zoo3 keys
         such as ``n_timesteps`` (not ``policy``: choose it with ``variant``)
     :raises ValueError: for an unknown algo, env, variant or override key, or an invalid value
@@ -518,17 +506,17 @@ def load_hyperparams(
     registry = _read_registry(_check_algo(algo))
     if env_id not in registry:
         raise ValueError(f"env_id must be one of {list(registry)} for {algo}, got {env_id!r}")
-    if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {sorted(VARIANTS)}, got {variant!r}")
+    if variant not in HEAD_VARIANTS:
+        raise ValueError(f"variant must be one of {sorted(HEAD_VARIANTS)}, got {variant!r}")
     settings = copy.deepcopy(registry[env_id])
     if "n_timesteps" not in settings:  # rl-zoo3 requires it too
         raise ValueError(f"the {algo} entry of {env_id} in {hyperparams_file(algo)} has no n_timesteps")
     overrides = dict(overrides or {})
     if "policy" in overrides:
-        raise ValueError(f"override 'policy' is not allowed: choose it with variant= (one of {sorted(VARIANTS)})")
+        raise ValueError(f"override 'policy' is not allowed: choose it with variant= (one of {sorted(HEAD_VARIANTS)})")
     _check_keys(algo, list(overrides), "override key")
     settings.update(copy.deepcopy(overrides))
-    settings["policy"] = VARIANTS[variant]
+    settings["policy"] = HEAD_VARIANTS[variant]
     return validate_settings(algo, settings)
 
 

@@ -40,6 +40,8 @@ from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtr
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_paramact._moved import current_module
+
 #: Classes that ``policy_kwargs`` may name (SB3 writes them as ``str(cls)`` beside the pickle).
 KNOWN_CLASSES: tuple[type, ...] = (
     nn.ReLU,
@@ -127,6 +129,7 @@ def _global_reference(entry: Any, key: str) -> tuple[str, str]:
 
 def _policy_class(data: dict[str, Any], algo: type[BaseAlgorithm]) -> type:
     module, name = _global_reference(data.get("policy_class"), "policy_class")
+    module = current_module(module)  # a file saved by 0.1.0 or 0.2.0 names the flat layout's modules
     known = {(cls.__module__, cls.__qualname__): cls for cls in algo.policy_aliases.values()}
     if (module, name) not in known:
         names = sorted(f"{m}.{n}" for m, n in known)

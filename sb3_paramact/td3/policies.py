@@ -2,73 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import get_action_dim
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
-from sb3_paramact.layers import SQUASHES, ClassicTanh, ParamTanh, Squash, check_k_range
-from sb3_paramact.layout import upgrade_optimizer_on_load
-
-BRANCH_FROM: tuple[str, ...] = ("pre_action", "features")
-#: Variant name (``compare``, ``adapt``, the registry) -> the policy name registered by ``import sb3_paramact``.
-VARIANTS: dict[str, str] = {"param": "ParamTanhPolicy", "classic": "ClassicTanhPolicy"}
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
+from sb3_paramact.heads.options import DEFAULT_K_RANGE, HeadOptions, Squash
+from sb3_paramact.heads.policy import HeadActorMixin, HeadPolicyMixin, check_action_space
 
 
-def has_param_head(actor: object) -> bool:
-    """Whether ``actor`` has a parameterised head: ``activation_parameters(obs) -> (k, x0)`` and ``k_range``.
-
-    The one test every module uses (callback, experiments, examples), so that any actor with these
-    members, not only :class:`ParamTanhActor`, is treated as parameterised.
-    """
-    return callable(getattr(actor, "activation_parameters", None)) and hasattr(actor, "k_range")
-
-
-def check_action_space(action_space: spaces.Space) -> spaces.Box:
-    """Return ``action_space`` if it is a ``Box`` with finite bounds.
-
-    :raises TypeError: for any other kind of space.
-    :raises ValueError: for a ``Box`` with an infinite or NaN bound.
-    """
-    if not isinstance(action_space, spaces.Box):
-        raise TypeError(f"action_space must be a gymnasium.spaces.Box, got {action_space!r}")
-    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-        raise ValueError(f"action_space must have finite bounds, got low={action_space.low}, high={action_space.high}")
-    return action_space
-
-
-def check_observation_space(
-    policy: object, observation_space: spaces.Space, features_extractor_class: type[BaseFeaturesExtractor]
-) -> None:
-    """Refuse ``Dict`` observations for a policy whose features extractor cannot take them, as SB3 does.
-
-    SB3 refuses ``MlpPolicy`` and ``CnnPolicy`` on a ``Dict`` space (by name, in ``BaseAlgorithm``); the
-    package's Mlp and Cnn forms would otherwise build and then fail at the first step. A custom features
-    extractor is trusted.
-
-    :param policy: The policy being built (an instance of a head policy, with ``actor_class``)
-    :param observation_space: Its observation space
-    :param features_extractor_class: The features extractor it will use
-    :raises ValueError: for a ``Dict`` space with ``FlattenExtractor`` or ``NatureCNN``, naming the MultiInput form
-    """
-    if not isinstance(observation_space, spaces.Dict) or not issubclass(
-        features_extractor_class, (FlattenExtractor, NatureCNN)
-    ):
-        return
-    param = callable(getattr(getattr(policy, "actor_class", None), "activation_parameters", None))
-    multi_input = "MultiInput" + VARIANTS["param" if param else "classic"]
-    raise ValueError(
-        f"You must use `{multi_input}` when working with dict observation space, not {type(policy).__name__}"
-    )
-
-
-class _HeadActor(Actor):
+class _HeadActor(HeadActorMixin, Actor):
     """SB3's TD3 actor with its final ``nn.Tanh`` replaced by an action head.
 
     ``mu`` is SB3's own MLP (same layers, same initialisation) without the final ``Tanh``, so it produces
@@ -84,7 +33,10 @@ class _HeadActor(Actor):
         features_dim: int,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        *,
+        head_options: HeadOptions,
     ) -> None:
+        self._check_variant(head_options)
         super().__init__(
             observation_space,
             check_action_space(action_space),
@@ -97,6 +49,12 @@ class _HeadActor(Actor):
         # Drop the final nn.Tanh that create_mlp(squash_output=True) appended: the head replaces it.
         self.mu = nn.Sequential(*list(self.mu)[:-1])
         self.num_actuators = get_action_dim(self.action_space)
+        self.head_options = head_options
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(head_options=self.head_options)
+        return data
 
 
 class ParamTanhActor(_HeadActor):
@@ -109,15 +67,11 @@ class ParamTanhActor(_HeadActor):
     :param features_dim: Number of features
     :param activation_fn: Activation function of the hidden layers
     :param normalize_images: Whether to divide images by 255
-    :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``
-    :param k_init: Slope at initialisation, where the head equals ``tanh(k_init * x)``
-    :param branch_from: ``"pre_action"`` (the paper's equations: the branches read ``x``) or
-        ``"features"`` (they read the last hidden layer)
-    :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
-    :param weight_norm: Weight-normalise the two branch layers
+    :param head_options: The head's options (a parameterised :class:`~sb3_paramact.heads.options.HeadOptions`)
     """
 
     head: ParamTanh
+    parameterised = True
 
     def __init__(
         self,
@@ -128,43 +82,21 @@ class ParamTanhActor(_HeadActor):
         features_dim: int,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
-        k_range: tuple[float, float] = (0.1, 25.0),
-        k_init: float = 1.0,
-        branch_from: str = "pre_action",
-        squash: Squash = "tanh",
-        weight_norm: bool = False,
+        *,
+        head_options: HeadOptions,
     ) -> None:
-        check_branch_from(branch_from)
-        check_weight_norm(weight_norm)
         super().__init__(
-            observation_space, action_space, net_arch, features_extractor, features_dim, activation_fn, normalize_images
+            observation_space,
+            action_space,
+            net_arch,
+            features_extractor,
+            features_dim,
+            activation_fn,
+            normalize_images,
+            head_options=head_options,
         )
         hidden_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
-        # The head validates k_range, k_init and squash (once, where they are used).
-        self.head = ParamTanh(
-            self.num_actuators,
-            branch_features=self.num_actuators if branch_from == "pre_action" else hidden_dim,
-            k_range=k_range,
-            k_init=k_init,
-            squash=squash,
-            weight_norm=weight_norm,
-        )
-        self.k_range = (self.head.k_min, self.head.k_max)
-        self.k_init = self.head.k_init
-        self.branch_from = branch_from
-        self.squash = squash
-        self.weight_norm = weight_norm
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            k_range=self.k_range,
-            k_init=self.k_init,
-            branch_from=self.branch_from,
-            squash=self.squash,
-            weight_norm=self.weight_norm,
-        )
-        return data
+        self.head = ParamTanh.from_options(self.num_actuators, hidden_dim, head_options)
 
     def _pre_action_and_branch_input(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         if self.branch_from == "pre_action":
@@ -195,18 +127,11 @@ class ClassicTanhActor(_HeadActor):
     """TD3/DDPG actor with the paper's baseline head: ``x -> FC(n, n) -> tanh -> FC(n, n) -> tanh``.
 
     It has exactly as many parameters as a :class:`ParamTanhActor` with ``branch_from="pre_action"``.
-
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param net_arch: Hidden layer sizes of the trunk
-    :param features_extractor: Network to extract features
-    :param features_dim: Number of features
-    :param activation_fn: Activation function of the hidden layers
-    :param normalize_images: Whether to divide images by 255
-    :param weight_norm: Weight-normalise the two head layers
+    The arguments are :class:`ParamTanhActor`'s, with a classic ``head_options``.
     """
 
     head: ClassicTanh
+    parameterised = False
 
     def __init__(
         self,
@@ -217,82 +142,63 @@ class ClassicTanhActor(_HeadActor):
         features_dim: int,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
-        weight_norm: bool = False,
+        *,
+        head_options: HeadOptions,
     ) -> None:
-        check_weight_norm(weight_norm)
         super().__init__(
-            observation_space, action_space, net_arch, features_extractor, features_dim, activation_fn, normalize_images
+            observation_space,
+            action_space,
+            net_arch,
+            features_extractor,
+            features_dim,
+            activation_fn,
+            normalize_images,
+            head_options=head_options,
         )
-        self.weight_norm = weight_norm
-        self.head = ClassicTanh(self.num_actuators, weight_norm=weight_norm)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(weight_norm=self.weight_norm)
-        return data
+        self.head = ClassicTanh(self.num_actuators, weight_norm=head_options.weight_norm)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         features = self.extract_features(obs, self.features_extractor)
         return self.head(self.mu(features))
 
 
-def check_weight_norm(weight_norm: bool) -> None:
-    """:raises TypeError: unless ``weight_norm`` is a bool."""
-    if not isinstance(weight_norm, bool):
-        raise TypeError(f"weight_norm must be True or False, got {weight_norm!r}")
+class _HeadPolicy(HeadPolicyMixin, TD3Policy):
+    """``TD3Policy`` whose actor (and target) is ``actor_class``, built from the policy's ``head_options``."""
 
-
-def check_branch_from(branch_from: str) -> None:
-    """:raises ValueError: unless ``branch_from`` is one of :data:`BRANCH_FROM`."""
-    if branch_from not in BRANCH_FROM:
-        raise ValueError(f"branch_from must be one of {BRANCH_FROM}, got {branch_from!r}")
-
-
-def check_head_options(
-    k_range: tuple[float, float], k_init: float, branch_from: str, squash: str, weight_norm: bool
-) -> tuple[float, float]:
-    """Validate all options of the parameterised head without building it; return ``k_range`` as two floats.
-
-    For callers that check a configuration up front; building a :class:`ParamTanhActor` checks the same.
-    """
-    k_range = check_k_range(k_range, k_init)
-    check_branch_from(branch_from)
-    if squash not in SQUASHES:
-        raise ValueError(f"squash must be one of {SQUASHES}, got {squash!r}")
-    check_weight_norm(weight_norm)
-    return k_range
-
-
-class _HeadPolicy(TD3Policy):
-    """``TD3Policy`` whose actor (and target) is ``actor_class``; also keeps actions inside the bounds."""
-
-    actor_class: ClassVar[type[_HeadActor]]
-    #: The features extractor used when ``features_extractor_class`` is not given.
-    default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
     actor: _HeadActor
     actor_target: _HeadActor
 
-    def _head_kwargs(self) -> dict[str, Any]:
-        raise NotImplementedError
-
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _HeadActor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return self.actor_class(**actor_kwargs, **self._head_kwargs()).to(self.device)
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)
-        upgrade_optimizer_on_load(self.actor.optimizer, self.actor)  # files saved with the layout-1 heads
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(self._head_kwargs())
-        return data
-
-    def unscale_action(self, scaled_action: np.ndarray) -> np.ndarray:
-        """Map from [-1, 1] to the action bounds, clipping the rounding error of the affine map."""
-        assert isinstance(self.action_space, spaces.Box)
-        action = super().unscale_action(scaled_action)
-        return np.clip(action, self.action_space.low, self.action_space.high)
+    def _init_td3(
+        self,
+        options: HeadOptions,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None,
+        activation_fn: type[nn.Module],
+        features_extractor_class: type[BaseFeaturesExtractor] | None,
+        features_extractor_kwargs: dict[str, Any] | None,
+        normalize_images: bool,
+        optimizer_class: type[th.optim.Optimizer],
+        optimizer_kwargs: dict[str, Any] | None,
+        n_critics: int,
+        share_features_extractor: bool,
+    ) -> None:
+        TD3Policy.__init__(
+            self,
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            self._take_head_options(options, observation_space, action_space, features_extractor_class),
+            features_extractor_kwargs,
+            normalize_images,
+            optimizer_class,
+            optimizer_kwargs,
+            n_critics,
+            share_features_extractor,
+        )
 
 
 class ParamTanhPolicy(_HeadPolicy):
@@ -338,23 +244,21 @@ class ParamTanhPolicy(_HeadPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
-        k_range: tuple[float, float] = (0.1, 25.0),
+        k_range: tuple[float, float] = DEFAULT_K_RANGE,
         k_init: float = 1.0,
         branch_from: str = "pre_action",
         squash: Squash = "tanh",
         weight_norm: bool = False,
     ) -> None:
-        check_action_space(action_space)
-        # SB3 builds the actor inside TD3Policy.__init__, so the head options must exist before it; the
-        # actor's head validates them, and the policy keeps the values the head settled on.
-        self.k_range = k_range
-        self.k_init = k_init
-        self.branch_from = branch_from
-        self.squash = squash
-        self.weight_norm = weight_norm
-        features_extractor_class = features_extractor_class or self.default_features_extractor_class
-        check_observation_space(self, observation_space, features_extractor_class)
-        super().__init__(
+        self._init_td3(
+            HeadOptions(
+                parameterised=True,
+                weight_norm=weight_norm,
+                k_range=k_range,
+                k_init=k_init,
+                branch_from=branch_from,
+                squash=squash,
+            ),
             observation_space,
             action_space,
             lr_schedule,
@@ -367,16 +271,6 @@ class ParamTanhPolicy(_HeadPolicy):
             optimizer_kwargs,
             n_critics,
             share_features_extractor,
-        )
-        self.k_range, self.k_init = self.actor.k_range, self.actor.k_init
-
-    def _head_kwargs(self) -> dict[str, Any]:
-        return dict(
-            k_range=self.k_range,
-            k_init=self.k_init,
-            branch_from=self.branch_from,
-            squash=self.squash,
-            weight_norm=self.weight_norm,
         )
 
 
@@ -420,12 +314,8 @@ class ClassicTanhPolicy(_HeadPolicy):
         share_features_extractor: bool = False,
         weight_norm: bool = False,
     ) -> None:
-        check_action_space(action_space)
-        check_weight_norm(weight_norm)
-        self.weight_norm = weight_norm
-        features_extractor_class = features_extractor_class or self.default_features_extractor_class
-        check_observation_space(self, observation_space, features_extractor_class)
-        super().__init__(
+        self._init_td3(
+            HeadOptions.classic(weight_norm),
             observation_space,
             action_space,
             lr_schedule,
@@ -439,9 +329,6 @@ class ClassicTanhPolicy(_HeadPolicy):
             n_critics,
             share_features_extractor,
         )
-
-    def _head_kwargs(self) -> dict[str, Any]:
-        return dict(weight_norm=self.weight_norm)
 
 
 class CnnParamTanhPolicy(ParamTanhPolicy):

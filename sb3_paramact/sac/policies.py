@@ -1,10 +1,10 @@
 """Stochastic actors (SAC, TQC) whose squash is the parameterised ``tanh(k (u - x0))``, and SAC's policies.
 
-The stochastic counterparts of :mod:`sb3_paramact.policies`:
+The stochastic counterparts of :mod:`sb3_paramact.td3.policies`:
 
 - :class:`StochasticParamTanhActor`: SB3's SAC actor (same trunk ``latent_pi``, ``mu``, ``log_std``, same
   initialisation) whose Gaussian sample ``u`` is squashed by ``tanh(k (u - x0))`` instead of ``tanh(u)``,
-  with ``k`` and ``x0`` from the deterministic head's branches (:class:`~sb3_paramact.layers.ParamTanh`)
+  with ``k`` and ``x0`` from the deterministic head's branches (:class:`~sb3_paramact.heads.layers.ParamTanh`)
   reading the Gaussian mean (``branch_from="pre_action"``) or the last hidden layer (``"features"``). Its
   deterministic action is ``tanh(k (mu - x0))``, the deterministic head applied to ``mu``; at initialisation
   (``k = 1``, ``x0 = 0``) it is SB3's SAC actor.
@@ -13,42 +13,32 @@ The stochastic counterparts of :mod:`sb3_paramact.policies`:
   the ``pre_action`` ParamTanh actor, an exact density (the layers act on the mean, not on the sample), and
   its deterministic action is the deterministic classic head applied to ``mu``.
 
-Both log-probabilities are exact (:mod:`sb3_paramact.distributions`). ``log_std`` (a layer, or gSDE's
+Both log-probabilities are exact (:mod:`sb3_paramact.heads.distributions`). ``log_std`` (a layer, or gSDE's
 parameter) belongs to the trunk: the head is the same module as in the deterministic actors, so head-only
-fine-tuning (:mod:`sb3_paramact.finetune`) trains the same ``2 (n^2 + n)`` numbers everywhere.
+fine-tuning (:mod:`sb3_paramact.heads.freezing`) trains the same ``2 (n^2 + n)`` numbers everywhere.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import StateDependentNoiseDistribution
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.torch_layers import CombinedExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
 from torch import nn
 
-from sb3_paramact.distributions import ParamSquashedGaussianDistribution, squash_actions
-from sb3_paramact.layers import ClassicTanh, ParamTanh, Squash
-from sb3_paramact.layout import upgrade_optimizer_on_load
-from sb3_paramact.policies import (
-    check_action_space,
-    check_head_options,
-    check_observation_space,
-    check_weight_norm,
-)
-
-if TYPE_CHECKING:
-    _PolicyBase = BasePolicy
-else:
-    _PolicyBase = object
+from sb3_paramact.heads.distributions import ParamSquashedGaussianDistribution, squash_actions
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
+from sb3_paramact.heads.options import DEFAULT_K_RANGE, HeadOptions, Squash
+from sb3_paramact.heads.policy import HeadActorMixin, HeadPolicyMixin, check_action_space
 
 
-class _StochasticHeadActor(Actor):
+class _StochasticHeadActor(HeadActorMixin, Actor):
     """SB3's SAC actor (also TQC's: the two are the same network) with :class:`ParamSquashedGaussianDistribution`.
 
     gSDE keeps SB3's ``StateDependentNoiseDistribution`` for ``u``, without its tanh. The arguments are those
@@ -71,8 +61,10 @@ class _StochasticHeadActor(Actor):
         use_expln: bool = False,
         clip_mean: float = 2.0,
         normalize_images: bool = True,
-        squash: str = "tanh",
+        *,
+        head_options: HeadOptions,
     ) -> None:
+        self._check_variant(head_options)
         super().__init__(
             observation_space,
             check_action_space(action_space),
@@ -88,11 +80,18 @@ class _StochasticHeadActor(Actor):
             normalize_images,
         )
         self.num_actuators = int(np.prod(self.action_space.shape))
+        self.head_options = head_options
+        squash = head_options.squash if head_options.parameterised else "tanh"
         gaussian = None
         if isinstance(self.action_dist, StateDependentNoiseDistribution):
             gaussian = self.action_dist
             gaussian.bijector = None  # the head squashes instead (SB3 built mu and log_std with it: keep them)
         self.action_dist = ParamSquashedGaussianDistribution(self.num_actuators, squash, gaussian)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(head_options=self.head_options)
+        return data
 
     def get_std(self) -> th.Tensor:
         """The standard deviation of gSDE's exploration weights (as SB3's actor; only with ``use_sde``)."""
@@ -166,6 +165,7 @@ class StochasticParamTanhActor(_StochasticHeadActor):
     """
 
     head: ParamTanh
+    parameterised = True
 
     def __init__(
         self,
@@ -181,13 +181,9 @@ class StochasticParamTanhActor(_StochasticHeadActor):
         use_expln: bool = False,
         clip_mean: float = 2.0,
         normalize_images: bool = True,
-        k_range: tuple[float, float] = (0.1, 25.0),
-        k_init: float = 1.0,
-        branch_from: str = "pre_action",
-        squash: Squash = "tanh",
-        weight_norm: bool = False,
+        *,
+        head_options: HeadOptions,
     ) -> None:
-        k_range = check_head_options(k_range, k_init, branch_from, squash, weight_norm)
         super().__init__(
             observation_space,
             action_space,
@@ -201,33 +197,10 @@ class StochasticParamTanhActor(_StochasticHeadActor):
             use_expln,
             clip_mean,
             normalize_images,
-            squash,
+            head_options=head_options,
         )
-        self.k_range = k_range
-        self.k_init = float(k_init)
-        self.branch_from = branch_from
-        self.squash = squash
-        self.weight_norm = weight_norm
         hidden_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
-        self.head = ParamTanh(
-            self.num_actuators,
-            branch_features=self.num_actuators if branch_from == "pre_action" else hidden_dim,
-            k_range=self.k_range,
-            k_init=self.k_init,
-            squash=squash,
-            weight_norm=weight_norm,
-        )
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            k_range=self.k_range,
-            k_init=self.k_init,
-            branch_from=self.branch_from,
-            squash=self.squash,
-            weight_norm=self.weight_norm,
-        )
-        return data
+        self.head = ParamTanh.from_options(self.num_actuators, hidden_dim, head_options)
 
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         k, x0 = self.head.activation_parameters(pre_action if self.branch_from == "pre_action" else latent_pi)
@@ -265,6 +238,7 @@ class StochasticClassicTanhActor(_StochasticHeadActor):
     """
 
     head: ClassicTanh
+    parameterised = False
 
     def __init__(
         self,
@@ -280,9 +254,9 @@ class StochasticClassicTanhActor(_StochasticHeadActor):
         use_expln: bool = False,
         clip_mean: float = 2.0,
         normalize_images: bool = True,
-        weight_norm: bool = False,
+        *,
+        head_options: HeadOptions,
     ) -> None:
-        check_weight_norm(weight_norm)
         super().__init__(
             observation_space,
             action_space,
@@ -296,75 +270,29 @@ class StochasticClassicTanhActor(_StochasticHeadActor):
             use_expln,
             clip_mean,
             normalize_images,
+            head_options=head_options,
         )
-        self.weight_norm = weight_norm
-        self.head = ClassicTanh(self.num_actuators, weight_norm=weight_norm)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(weight_norm=self.weight_norm)
-        return data
+        self.head = ClassicTanh(self.num_actuators, weight_norm=head_options.weight_norm)
 
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         return self.head.logits(pre_action), {}
 
 
-class StochasticHeadPolicy(_PolicyBase):
-    """What the SAC and TQC head policies share: the actor class, saved head options, actions kept in bounds.
-
-    A mixin placed before ``SACPolicy`` or ``TQCPolicy`` (which build the actor inside ``__init__``, through
-    :meth:`make_actor`, so ``head_options`` must be set before calling their ``__init__``).
-    """
-
-    actor_class: ClassVar[type[_StochasticHeadActor]]
-    #: The features extractor used when ``features_extractor_class`` is not given.
-    default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
-    #: The head's options, passed to the actor and saved with the policy.
-    head_options: dict[str, Any]
-    actor_kwargs: dict[str, Any]
-    actor: _StochasticHeadActor
-
-    def _policy_kwargs(self, observation_space: spaces.Space, kwargs: dict[str, Any]) -> dict[str, Any]:
-        """``kwargs`` with this class's default features extractor where none is given (checked against the space)."""
-        features_extractor_class = kwargs.get("features_extractor_class") or self.default_features_extractor_class
-        check_observation_space(self, observation_space, features_extractor_class)
-        return dict(kwargs, features_extractor_class=features_extractor_class)
-
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> _StochasticHeadActor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return self.actor_class(**actor_kwargs, **self.head_options).to(self.device)
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)  # type: ignore[misc]
-        upgrade_optimizer_on_load(self.actor.optimizer, self.actor)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(self.head_options)
-        return data
-
-    def unscale_action(self, scaled_action: np.ndarray) -> np.ndarray:
-        """Map from [-1, 1] to the action bounds, clipping the rounding error of the affine map."""
-        assert isinstance(self.action_space, spaces.Box)
-        action = super().unscale_action(scaled_action)
-        return np.clip(action, self.action_space.low, self.action_space.high)
-
-
-def param_head_options(
-    k_range: tuple[float, float], k_init: float, branch_from: str, squash: str, weight_norm: bool
+def stochastic_head_kwargs(
+    head: HeadPolicyMixin,
+    observation_space: spaces.Space,
+    options: HeadOptions,
+    action_space: spaces.Space,
+    kwargs: dict[str, Any],
 ) -> dict[str, Any]:
-    """The validated options of the parameterised head, as the actor takes them (clear errors as the TD3 head's)."""
-    k_range = check_head_options(k_range, k_init, branch_from, squash, weight_norm)
-    return dict(k_range=k_range, k_init=float(k_init), branch_from=branch_from, squash=squash, weight_norm=weight_norm)
+    """``SACPolicy``'s or ``TQCPolicy``'s other arguments, with the head's features extractor class settled."""
+    features_extractor_class = head._take_head_options(
+        options, observation_space, action_space, kwargs.get("features_extractor_class")
+    )
+    return dict(kwargs, features_extractor_class=features_extractor_class)
 
 
-def classic_head_options(weight_norm: bool) -> dict[str, Any]:
-    """The validated option of the classic head."""
-    check_weight_norm(weight_norm)
-    return dict(weight_norm=weight_norm)
-
-
-class ParamTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
+class ParamTanhSACPolicy(HeadPolicyMixin, SACPolicy):
     """SAC policy whose actor squashes its Gaussian sample by ``tanh(k (u - x0))`` (:class:`StochasticParamTanhActor`).
 
     Use it as ``SAC("ParamTanhPolicy", env)`` after ``import sb3_paramact``. The head options go into
@@ -392,21 +320,21 @@ class ParamTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         *,
-        k_range: tuple[float, float] = (0.1, 25.0),
+        k_range: tuple[float, float] = DEFAULT_K_RANGE,
         k_init: float = 1.0,
         branch_from: str = "pre_action",
         squash: Squash = "tanh",
         weight_norm: bool = False,
         **kwargs: Any,
     ) -> None:
-        check_action_space(action_space)
-        self.head_options = param_head_options(k_range, k_init, branch_from, squash, weight_norm)
-        super().__init__(
-            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        options = HeadOptions(
+            weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
         )
+        kwargs = stochastic_head_kwargs(self, observation_space, options, action_space, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
 
-class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
+class ClassicTanhSACPolicy(HeadPolicyMixin, SACPolicy):
     """SAC policy with the matched baseline :class:`StochasticClassicTanhActor` (``SAC("ClassicTanhPolicy", env)``).
 
     :param observation_space: Observation space
@@ -430,11 +358,8 @@ class ClassicTanhSACPolicy(StochasticHeadPolicy, SACPolicy):
         weight_norm: bool = False,
         **kwargs: Any,
     ) -> None:
-        check_action_space(action_space)
-        self.head_options = classic_head_options(weight_norm)
-        super().__init__(
-            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
-        )
+        kwargs = stochastic_head_kwargs(self, observation_space, HeadOptions.classic(weight_norm), action_space, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
 
 class CnnParamTanhSACPolicy(ParamTanhSACPolicy):

@@ -8,7 +8,7 @@ with the same arguments::
     sb3-paramact zoo train --algo caps_td3 --env Pendulum-v1 --conf-file "$(sb3-paramact hyperparams caps_td3)"
     sb3-paramact zoo enjoy --algo caps_td3 --env Pendulum-v1 -f logs/
 
-(also ``python -m sb3_paramact.zoo train ...``). Everything else is rl-zoo3's: options, log folders
+(also ``python -m sb3_paramact.zoo.command train ...``). Everything else is rl-zoo3's: options, log folders
 (``logs/caps_td3/...``), ``-params`` overrides. The policy names are registered by importing this package,
 so ``--gym-packages sb3_paramact`` is not needed here. Needs the ``zoo`` extra. The packaged YAML files
 cover ``caps_td3`` and ``caps_ddpg``; ``caps_sac`` and ``caps_tqc`` take a ``--conf-file`` of your own
@@ -21,12 +21,12 @@ import sys
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_paramact.caps import CAPS_ALGOS, CAPSSAC
-from sb3_paramact.extras import MissingExtraError, import_extra, report_missing_extra
+from sb3_paramact.algorithms import ALGORITHMS
+from sb3_paramact.common.extras import MissingExtraError, import_extra, report_missing_extra
 
 ZOO_COMMANDS: tuple[str, ...] = ("train", "enjoy")
 
-ZOO_ALGO_NAMES: tuple[str, ...] = ("caps_ddpg", "caps_sac", "caps_td3", "caps_tqc")
+ZOO_ALGO_NAMES: tuple[str, ...] = tuple(sorted(name for name, algorithm in ALGORITHMS.items() if algorithm.caps))
 """The names :func:`zoo_caps_algos` returns, known without importing sb3-contrib."""
 
 _PROG = "sb3-paramact zoo"
@@ -38,8 +38,8 @@ def zoo_caps_algos() -> dict[str, type[BaseAlgorithm]]:
 
     :raises MissingExtraError: if sb3-contrib (for ``caps_tqc``; rl-zoo3 installs it) is not installed
     """
-    tqc = import_extra("sb3_paramact.caps.tqc", "zoo", _PURPOSE)
-    return {**CAPS_ALGOS, "caps_sac": CAPSSAC, "caps_tqc": tqc.CAPSTQC}
+    import_extra("sb3_contrib", "zoo", _PURPOSE)  # caps_tqc's, with the zoo extra's pip line if it is missing
+    return {name: ALGORITHMS[name].load() for name in ZOO_ALGO_NAMES}
 
 
 def register_zoo_algos() -> None:

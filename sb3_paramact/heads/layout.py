@@ -15,7 +15,7 @@ from typing import Any
 import torch as th
 from torch import nn
 
-from sb3_paramact.layers import ClassicTanh, ParamTanh
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
 
 Split = Callable[[th.Tensor], dict[str, th.Tensor]]
 

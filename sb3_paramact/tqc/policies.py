@@ -1,4 +1,4 @@
-"""sb3-contrib's TQC with the stochastic head actors of :mod:`sb3_paramact.sac_policies`.
+"""sb3-contrib's TQC with the stochastic head actors of :mod:`sb3_paramact.sac.policies`.
 
 Imports ``sb3_contrib`` (the ``contrib`` extra: ``pip install "sb3-paramact[contrib]"``); ``import
 sb3_paramact`` imports this module only when sb3-contrib is installed. TQC's actor is the same network as
@@ -16,18 +16,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import CombinedExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_paramact.layers import Squash
-from sb3_paramact.policies import check_action_space
-from sb3_paramact.sac_policies import (
-    StochasticClassicTanhActor,
-    StochasticHeadPolicy,
-    StochasticParamTanhActor,
-    classic_head_options,
-    param_head_options,
-)
+from sb3_paramact.heads.options import DEFAULT_K_RANGE, HeadOptions, Squash
+from sb3_paramact.heads.policy import HeadPolicyMixin
+from sb3_paramact.sac.policies import StochasticClassicTanhActor, StochasticParamTanhActor, stochastic_head_kwargs
 
 
-class ParamTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[misc]
+class ParamTanhTQCPolicy(HeadPolicyMixin, TQCPolicy):  # type: ignore[misc]
     """TQC policy whose actor squashes its Gaussian sample by ``tanh(k (u - x0))`` (``TQC("ParamTanhPolicy", env)``).
 
     :param observation_space: Observation space
@@ -52,21 +46,21 @@ class ParamTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[misc]
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         *,
-        k_range: tuple[float, float] = (0.1, 25.0),
+        k_range: tuple[float, float] = DEFAULT_K_RANGE,
         k_init: float = 1.0,
         branch_from: str = "pre_action",
         squash: Squash = "tanh",
         weight_norm: bool = False,
         **kwargs: Any,
     ) -> None:
-        check_action_space(action_space)
-        self.head_options = param_head_options(k_range, k_init, branch_from, squash, weight_norm)
-        super().__init__(
-            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
+        options = HeadOptions(
+            weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
         )
+        kwargs = stochastic_head_kwargs(self, observation_space, options, action_space, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
 
-class ClassicTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[misc]
+class ClassicTanhTQCPolicy(HeadPolicyMixin, TQCPolicy):  # type: ignore[misc]
     """TQC policy with the matched baseline actor (``TQC("ClassicTanhPolicy", env)``).
 
     :param observation_space: Observation space
@@ -90,11 +84,8 @@ class ClassicTanhTQCPolicy(StochasticHeadPolicy, TQCPolicy):  # type: ignore[mis
         weight_norm: bool = False,
         **kwargs: Any,
     ) -> None:
-        check_action_space(action_space)
-        self.head_options = classic_head_options(weight_norm)
-        super().__init__(
-            observation_space, action_space, lr_schedule, net_arch, **self._policy_kwargs(observation_space, kwargs)
-        )
+        kwargs = stochastic_head_kwargs(self, observation_space, HeadOptions.classic(weight_norm), action_space, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
 
 class CnnParamTanhTQCPolicy(ParamTanhTQCPolicy):

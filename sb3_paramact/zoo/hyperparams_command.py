@@ -1,6 +1,6 @@
 """rl-zoo3 glue: the ``sb3-paramact hyperparams`` command, which prints where the packaged YAML files are.
 
-With :mod:`sb3_paramact.zoo`, the only modules of the package that may import ``rl_zoo3`` (this one does not
+With :mod:`sb3_paramact.zoo.command`, the only modules of the package that may import ``rl_zoo3`` (this one does not
 need to: rl-zoo3 reads the files itself). Typical use, after ``pip install "sb3-paramact[zoo]"``::
 
     python -m rl_zoo3.train --algo ddpg --env Pendulum-v1 --gym-packages sb3_paramact \\
@@ -14,9 +14,10 @@ import sys
 
 import yaml
 
-from sb3_paramact.registry import KNOWN_ALGOS, VARIANTS, hyperparams_dir, hyperparams_file, known_envs, load_hyperparams
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.zoo.registry import KNOWN_ALGOS, hyperparams_dir, hyperparams_file, known_envs, load_hyperparams
 
-CLASSIC_SWITCH = f"-params \"policy:'{VARIANTS['classic']}'\""
+CLASSIC_SWITCH = f"-params \"policy:'{HEAD_VARIANTS['classic']}'\""
 """What to add to ``python -m rl_zoo3.train ...`` to train the classic baseline (rl-zoo3 ``eval``s the value)."""
 
 
@@ -35,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", metavar="ENV_ID", help="print the settings of this env id as YAML (one ALGO)")
     parser.add_argument(
         "--variant",
-        choices=sorted(VARIANTS),
+        choices=sorted(HEAD_VARIANTS),
         help="actor variant of the settings printed with --env (default: param)",
     )
     return parser

@@ -2,10 +2,10 @@
 
 The paper's claim: when an actuator changes, fine-tuning only the parameterised activation layers (the
 ``k`` and ``x0`` branches) should suffice, instead of retraining the whole policy. :func:`freeze_trunk`
-makes that possible on a trained model with a :class:`~sb3_paramact.policies.ParamTanhPolicy` (or, for a
-fair comparison, a :class:`~sb3_paramact.policies.ClassicTanhPolicy`, whose two baseline head layers then
+makes that possible on a trained model with a :class:`~sb3_paramact.td3.policies.ParamTanhPolicy` (or, for a
+fair comparison, a :class:`~sb3_paramact.td3.policies.ClassicTanhPolicy`, whose two baseline head layers then
 train: the same number of parameters as the ``k`` and ``x0`` branches). :func:`freeze_head` is the mirror
-image, used by :class:`~sb3_paramact.schedule.LockUnlockSchedule` to alternate the two.
+image, used by :class:`~sb3_paramact.heads.schedule.LockUnlockSchedule` to alternate the two.
 
 Any off-policy model whose actor has an action head ``actor.head`` works (TD3 and DDPG with this package's
 policies). What happens to a frozen part:
@@ -27,7 +27,7 @@ parameters, freezing the trunk also freezes the features the critic reads, so :f
 refuses unless ``freeze_shared_extractor=True``.
 
 The ``requires_grad`` flags are not in a saved file: a loaded model trains everything until
-:func:`freeze_trunk` or :func:`freeze_head` is called again (:class:`~sb3_paramact.schedule.LockUnlockSchedule`
+:func:`freeze_trunk` or :func:`freeze_head` is called again (:class:`~sb3_paramact.heads.schedule.LockUnlockSchedule`
 does so from ``model.num_timesteps``).
 """
 

@@ -18,11 +18,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Image, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_paramact.layers import SQUASH_FUNCTIONS
-from sb3_paramact.plotting import draw_activation_curves
-from sb3_paramact.policies import has_param_head
-from sb3_paramact.sb3_compat import stdout_key, stdout_key_length, wrap_env
-from sb3_paramact.smoothness import caps_smoothness, mean_abs_delta
+from sb3_paramact.common.plotting import draw_activation_curves
+from sb3_paramact.common.sb3_compat import stdout_key, stdout_key_length, wrap_env
+from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
+from sb3_paramact.heads.layers import SQUASH_FUNCTIONS
+from sb3_paramact.heads.policy import has_param_head
 
 PREFIX = "paramact"
 SMOOTHNESS_TAGS: tuple[str, ...] = (f"{PREFIX}/smoothness/caps_sm", f"{PREFIX}/smoothness/mean_abs_delta")
@@ -69,7 +69,7 @@ def _check_actuator_names(actuator_names: Any) -> list[str] | None:
 
 
 class ParamActivationCallback(BaseCallback):
-    """Make the learned activation of a :class:`~sb3_paramact.policies.ParamTanhActor` visible in TensorBoard.
+    """Make the learned activation of a :class:`~sb3_paramact.td3.policies.ParamTanhActor` visible in TensorBoard.
 
     Every ``log_freq`` environment steps it evaluates ``actor.activation_parameters`` on the most recent
     ``batch_size`` observations of the replay buffer (preprocessed as SB3 does for training) and records,
@@ -352,7 +352,7 @@ def _draw_curves(
     squash: Any,
     k_range: tuple[float, float],
 ) -> np.ndarray:
-    """The curves figure of :func:`~sb3_paramact.plotting.draw_activation_curves` as an RGB array."""
+    """The curves figure of :func:`~sb3_paramact.common.plotting.draw_activation_curves` as an RGB array."""
     n_cols = min(len(names), 4)
     n_rows = -(-len(names) // n_cols)
     fig = MplFigure(figsize=(max(3.2, 2.6 * n_cols), 0.3 + 2.2 * n_rows), dpi=72, layout="constrained")

@@ -1,0 +1,165 @@
+"""What the head policies and actors of every family (TD3/DDPG, SAC, TQC) share, and the spaces they accept."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.type_aliases import Schedule
+from torch import nn
+
+from sb3_paramact.heads.layout import upgrade_optimizer_on_load
+from sb3_paramact.heads.options import HEAD_VARIANTS, HeadOptions
+
+if TYPE_CHECKING:
+    _PolicyBase = BasePolicy
+else:
+    _PolicyBase = object
+
+
+def has_param_head(actor: object) -> bool:
+    """Whether ``actor`` has a parameterised head: ``activation_parameters(obs) -> (k, x0)`` and ``k_range``.
+
+    The one test every module uses (callback, experiments, examples), so that any actor with these
+    members, not only the package's, is treated as parameterised.
+    """
+    return callable(getattr(actor, "activation_parameters", None)) and hasattr(actor, "k_range")
+
+
+def check_action_space(action_space: spaces.Space) -> spaces.Box:
+    """Return ``action_space`` if it is a ``Box`` with finite bounds.
+
+    :raises TypeError: for any other kind of space.
+    :raises ValueError: for a ``Box`` with an infinite or NaN bound.
+    """
+    if not isinstance(action_space, spaces.Box):
+        raise TypeError(f"action_space must be a gymnasium.spaces.Box, got {action_space!r}")
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(f"action_space must have finite bounds, got low={action_space.low}, high={action_space.high}")
+    return action_space
+
+
+def check_observation_space(
+    policy: object, observation_space: spaces.Space, features_extractor_class: type[BaseFeaturesExtractor]
+) -> None:
+    """Refuse ``Dict`` observations for a policy whose features extractor cannot take them, as SB3 does.
+
+    SB3 refuses ``MlpPolicy`` and ``CnnPolicy`` on a ``Dict`` space (by name, in ``BaseAlgorithm``); the
+    package's Mlp and Cnn forms would otherwise build and then fail at the first step. A custom features
+    extractor is trusted.
+
+    :param policy: The policy being built (with ``head_options``)
+    :param observation_space: Its observation space
+    :param features_extractor_class: The features extractor it will use
+    :raises ValueError: for a ``Dict`` space with ``FlattenExtractor`` or ``NatureCNN``, naming the MultiInput form
+    """
+    if not isinstance(observation_space, spaces.Dict) or not issubclass(
+        features_extractor_class, (FlattenExtractor, NatureCNN)
+    ):
+        return
+    options = getattr(policy, "head_options", HeadOptions())
+    multi_input = "MultiInput" + HEAD_VARIANTS[options.variant]
+    raise ValueError(
+        f"You must use `{multi_input}` when working with dict observation space, not {type(policy).__name__}"
+    )
+
+
+class HeadOptionAttributes:
+    """A head policy's or actor's ``head_options`` as attributes.
+
+    ``k_range``, ``k_init``, ``branch_from`` and ``squash`` exist only with a parameterised head (so
+    :func:`has_param_head` tells the two apart); ``weight_norm`` with both.
+    """
+
+    head_options: HeadOptions
+
+    def _param_option(self, name: str) -> Any:
+        if not self.head_options.parameterised:
+            raise AttributeError(f"{type(self).__name__} has a classic head, which has no {name}")
+        return getattr(self.head_options, name)
+
+    @property
+    def weight_norm(self) -> bool:
+        return self.head_options.weight_norm
+
+    @property
+    def k_range(self) -> tuple[float, float]:
+        return self._param_option("k_range")  # type: ignore[no-any-return]
+
+    @property
+    def k_init(self) -> float:
+        return self._param_option("k_init")  # type: ignore[no-any-return]
+
+    @property
+    def branch_from(self) -> str:
+        return self._param_option("branch_from")  # type: ignore[no-any-return]
+
+    @property
+    def squash(self) -> str:
+        return self._param_option("squash")  # type: ignore[no-any-return]
+
+
+class HeadPolicyMixin(HeadOptionAttributes, _PolicyBase):
+    """A mixin placed before SB3's ``TD3Policy``, ``SACPolicy`` or sb3-contrib's ``TQCPolicy``.
+
+    Those build the actor inside ``__init__`` (through :meth:`make_actor`), so a subclass calls
+    :meth:`_take_head_options` before their ``__init__``. The mixin passes the options to the actor, saves
+    them with the policy (as ``policy_kwargs`` entries), upgrades optimizer states saved with the layout-1
+    heads, and keeps actions inside the bounds.
+    """
+
+    actor_class: ClassVar[type[nn.Module]]
+    #: The features extractor used when ``features_extractor_class`` is not given.
+    default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
+    #: The head's options, validated once, passed to the actor (and its target) and saved with the policy.
+    head_options: HeadOptions
+    actor_kwargs: dict[str, Any]
+    actor: Any  # the family's actor (TD3's or SAC's), with its optimizer
+
+    def _take_head_options(
+        self,
+        options: HeadOptions,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        features_extractor_class: type[BaseFeaturesExtractor] | None,
+    ) -> type[BaseFeaturesExtractor]:
+        """Keep ``options``, check the spaces; return the features extractor class to use."""
+        check_action_space(action_space)
+        self.head_options = options
+        features_extractor_class = features_extractor_class or self.default_features_extractor_class
+        check_observation_space(self, observation_space, features_extractor_class)
+        return features_extractor_class
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Any:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return self.actor_class(**actor_kwargs, head_options=self.head_options).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]
+        upgrade_optimizer_on_load(self.actor.optimizer, self.actor)  # files saved with the layout-1 heads
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(self.head_options.policy_kwargs())
+        return data
+
+    def unscale_action(self, scaled_action: np.ndarray) -> np.ndarray:
+        """Map from [-1, 1] to the action bounds, clipping the rounding error of the affine map."""
+        assert isinstance(self.action_space, spaces.Box)
+        action = super().unscale_action(scaled_action)
+        return np.clip(action, self.action_space.low, self.action_space.high)
+
+
+class HeadActorMixin(HeadOptionAttributes):
+    """What the actors of every family do with their ``head_options``: check that they fit the actor's head."""
+
+    #: Whether the actor's head is the parameterised one; its ``head_options`` must say the same.
+    parameterised: ClassVar[bool]
+
+    def _check_variant(self, head_options: HeadOptions) -> None:
+        if not isinstance(head_options, HeadOptions) or head_options.parameterised != self.parameterised:
+            kind = "a parameterised" if self.parameterised else "a classic"
+            raise TypeError(f"{type(self).__name__} needs {kind} HeadOptions, got {head_options!r}")

@@ -1,0 +1,1 @@
+"""rl-zoo3: the packaged hyperparameter registry, the model builder, ``sb3-paramact hyperparams`` and ``zoo``."""
