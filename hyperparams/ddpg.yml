@@ -31,7 +31,7 @@ Pendulum-v1:
     optimizer_kwargs:
       betas: [0.9, 0.999]
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 1000
         figure_freq: 5000
         actuator_names: ['torque']
@@ -54,7 +54,7 @@ LunarLanderContinuous-v3:
     optimizer_kwargs:
       betas: [0.9, 0.999]
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 5000
         figure_freq: 50000
         actuator_names: ['main_engine', 'lateral_engine']
@@ -77,7 +77,7 @@ BipedalWalker-v3:
     optimizer_kwargs:
       betas: [0.9, 0.999]
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 10000
         figure_freq: 100000
         actuator_names: ['hip1', 'knee1', 'hip2', 'knee2']

@@ -5,7 +5,7 @@
 # Pendulum-v1 entry sets only n_timesteps, policy and learning_rate (TQC's defaults for the rest).
 # The paper (Hossny et al.) gives no TQC settings: its section 4.1 describes DDPG.
 # BipedalWalker-v3 uses gSDE (use_sde, use_expln), as rl-zoo3 tunes it; the squash's log-probability is exact
-# with gSDE too (see sb3_paramact.heads.distributions).
+# with gSDE too (see sb3_paramact.distributions).
 # TQC is sb3-contrib's: pip install "sb3-paramact[contrib]".
 #
 # The classic baseline (the classic head's FC -> tanh -> FC before the Gaussian mean, same parameter count)
@@ -19,7 +19,7 @@ Pendulum-v1:
   policy: 'ParamTanhPolicy'
   learning_rate: !!float 1e-3
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 1000
         figure_freq: 5000
         actuator_names: ['torque']
@@ -39,7 +39,7 @@ LunarLanderContinuous-v3:
   policy_kwargs:
     net_arch: [400, 300]
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 5000
         figure_freq: 50000
         actuator_names: ['main_engine', 'lateral_engine']
@@ -62,7 +62,7 @@ BipedalWalker-v3:
     net_arch: [400, 300]
     use_expln: True
   callback:
-    - sb3_paramact.common.callbacks.ParamActivationCallback:
+    - sb3_paramact.callbacks.ParamActivationCallback:
         log_freq: 10000
         figure_freq: 100000
         actuator_names: ['hip1', 'knee1', 'hip2', 'knee2']

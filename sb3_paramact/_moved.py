@@ -4,6 +4,11 @@ A model file names its policy class by module path in a pickle (``sb3_paramact.p
 and rl-zoo3 YAML files name callbacks the same way; so each old path imports the module that now holds its
 code, with a :class:`DeprecationWarning` naming the new path. :func:`current_module` maps a path for
 code that reads such references without importing them (:mod:`sb3_paramact.common.safe_load`).
+
+``sb3_paramact.callbacks`` and ``sb3_paramact.schedule`` stay public, without a warning: they are how YAML
+files (the packaged ones and users') and ``compare``'s ``param-lockstep`` variant name ``ParamActivationCallback``
+and ``LockUnlockSchedule``, and every ``compare`` run's id hashes its settings, these names included, so the
+grids recorded before the move resume.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ MOVED_MODULES: dict[str, str] = {
     "sb3_paramact.sequential": "sb3_paramact.experiments.sequential",
 }
 """Old module path -> the module that holds its code now."""
+#: Old paths that stay public: importing them warns of nothing.
+PUBLIC_ALIASES: frozenset[str] = frozenset({"sb3_paramact.callbacks", "sb3_paramact.schedule"})
 
 
 def current_module(path: str) -> str:
@@ -54,7 +61,8 @@ class _Alias(importlib.abc.Loader):
         self.target_spec: importlib.machinery.ModuleSpec | None = None
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
-        warnings.warn(f"{spec.name} moved to {self.target}; import it from there", DeprecationWarning, stacklevel=2)
+        if spec.name not in PUBLIC_ALIASES:
+            warnings.warn(f"{spec.name} moved to {self.target}; import it from there", DeprecationWarning, stacklevel=2)
         module = importlib.import_module(self.target)
         self.target_spec = module.__spec__
         return module

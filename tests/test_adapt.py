@@ -125,7 +125,8 @@ def test_a_model_replaced_at_the_same_path_makes_its_cells_stale(
     from stable_baselines3 import DDPG
 
     from sb3_paramact.experiments.common.records import _canonical, sha256
-    from sb3_paramact.zoo.registry import build_model, load_hyperparams
+    from sb3_paramact.zoo.building import build_model
+    from sb3_paramact.zoo.registry import load_hyperparams
 
     model, out = tmp_path / "M.zip", tmp_path / "out"
     settings = load_hyperparams("ddpg", "Pendulum-v1", "classic", {"policy_kwargs": {"net_arch": [8]}})
@@ -228,8 +229,8 @@ def test_sac_adapts_with_its_stochastic_head(tmp_path: Path) -> None:
         (["--gain", "0.5", "--seeds", "1,a"], "--seeds takes a count N (seeds 0..N-1) or a comma list"),
         (["--gain", "0.5", "--adapt-steps", "0"], "--adapt-steps must be an integer >= 1"),
         (["--gain", "0.5", "--eval-every", "500", "--adapt-steps", "100"], "must not exceed --adapt-steps"),
-        (["--gain", "0.5", "--hyperparams", "learning_rat=1"], "unknown override key(s) ['learning_rat']"),
-        (["--gain", "0.5", "--hyperparams", "batch_size"], "KEY=VALUE"),
+        (["--gain", "0.5", "--set", "learning_rat=1"], "unknown override key(s) ['learning_rat']"),
+        (["--gain", "0.5", "--set", "batch_size"], "KEY=VALUE"),
         (["--gain", "0.5", "--set", "learning_rate=[1"], "--set learning_rate: '[1' is not valid YAML"),
         (["--gain", "0.5", "--model", "missing.zip"], "is not a file"),
     ],

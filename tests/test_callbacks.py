@@ -236,7 +236,7 @@ def test_rl_zoo3_yaml_callback(tmp_path: Path) -> None:
         '  policy_kwargs: "dict(net_arch=[8])"\n'
         "  learning_starts: 50\n"
         "  callback:\n"
-        "    - sb3_paramact.common.callbacks.ParamActivationCallback: {actuator_names: [torque], log_freq: 100, "
+        "    - sb3_paramact.callbacks.ParamActivationCallback: {actuator_names: [torque], log_freq: 100, "
         "figure_freq: 150}\n"
     )
     command = [

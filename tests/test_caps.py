@@ -26,15 +26,9 @@ from sb3_paramact.caps import (
     mean_action_distance,
     perturb_observations,
 )
-from sb3_paramact.zoo.registry import (
-    ALGO_CLASSES,
-    CAPS_ALGO_OF,
-    allowed_keys,
-    build_model,
-    hyperparams_file,
-    known_envs,
-    load_hyperparams,
-)
+from sb3_paramact.zoo.building import build_model
+from sb3_paramact.zoo.registry import hyperparams_file, known_envs, load_hyperparams
+from sb3_paramact.zoo.settings import ALGO_CLASSES, CAPS_ALGO_OF, allowed_keys
 
 PAIRS: list[tuple[type[CAPSTD3], type[TD3]]] = [(CAPSTD3, TD3), (CAPSDDPG, DDPG)]
 TINY: dict[str, Any] = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=64, batch_size=32, buffer_size=1000)

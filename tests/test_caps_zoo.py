@@ -21,7 +21,7 @@ from sb3_paramact.zoo.command import main as zoo_main
 from sb3_paramact.zoo.registry import load_hyperparams
 
 ENV_ID = "Pendulum-v1"
-CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 TIMEOUT = 240
 # algo -> (how the user starts it, policy switch, one CAPS override)

@@ -92,7 +92,7 @@ def test_version_is_the_package_version_written_once() -> None:
 
 def test_help_texts_and_the_compare_page_name_every_algorithm_a_command_takes() -> None:
     from sb3_paramact.zoo.command import zoo_caps_algos
-    from sb3_paramact.zoo.registry import KNOWN_ALGOS
+    from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
     zoo_line = next(line for line in cli._usage().splitlines() if line.strip().startswith("zoo"))
     assert all(name in zoo_line for name in zoo_caps_algos())

@@ -17,8 +17,9 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact.experiments.common.backends import GridResult, run_tasks
+from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args, main
-from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.worker import CompareTask, execute_task
 
 
@@ -36,7 +37,7 @@ TINY = [
     "--eval-episodes", "2",
     "--set", "learning_starts=100",
     "--set", "policy_kwargs={net_arch: [8]}",
-    "--set", "callback=[{sb3_paramact.common.callbacks.ParamActivationCallback: "
+    "--set", "callback=[{sb3_paramact.callbacks.ParamActivationCallback: "
     "{log_freq: 100, figure_freq: 150, actuator_names: [torque]}}]",
     "--bootstrap-reps", "200",
 ]  # fmt: skip
@@ -414,7 +415,7 @@ def test_the_paper_s_training_regime_cuts_training_episodes_as_a_time_limit(tmp_
     """Training episodes end at --train-episode-steps with a truncation (bootstrapped, not terminal); the
     evaluation and test episodes keep their own cap."""
     from sb3_paramact.experiments.compare.worker import training_env
-    from sb3_paramact.zoo.registry import build_model
+    from sb3_paramact.zoo.building import build_model
 
     options = "--preset quick --seeds 0, --n-timesteps 130 --train-episode-steps 30 --max-steps 50 --variants param"
     settings = ["--set", "learning_starts=40", "--set", "policy_kwargs={net_arch: [8]}"]

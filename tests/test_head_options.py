@@ -80,7 +80,9 @@ def test_options_are_frozen_and_an_actor_refuses_the_other_kind() -> None:
     assert options.policy_kwargs() == {
         "k_range": (0.1, 25.0), "k_init": 1.0, "branch_from": "pre_action", "squash": "tanh", "weight_norm": False
     }  # fmt: skip
-    assert HeadOptions.classic().policy_kwargs() == {"weight_norm": False} and HeadOptions.classic().variant == "classic"
+    assert (
+        HeadOptions.classic().policy_kwargs() == {"weight_norm": False} and HeadOptions.classic().variant == "classic"
+    )
     td3 = TD3("ClassicTanhPolicy", "Pendulum-v1", buffer_size=100).policy
     with pytest.raises(TypeError, match="needs a classic HeadOptions"):
         ClassicTanhActor(**td3._update_features_extractor(td3.actor_kwargs), head_options=options)

@@ -21,8 +21,8 @@ import pytest
 from sb3_paramact.cli import main as cli_main
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.locks import try_lock
+from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.compare.command import main as compare_main
-from sb3_paramact.experiments.compare.spec import open_store
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 

@@ -9,8 +9,6 @@ import pytest
 import torch as th
 from stable_baselines3 import DDPG, TD3
 
-import sb3_paramact.heads.layers
-import sb3_paramact.td3.policies
 from sb3_paramact.heads.layers import K_MAX_LIMIT, ParamTanh, check_k_range
 
 

@@ -18,17 +18,10 @@ from torch import nn
 from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy
 from sb3_paramact.caps import CAPSDDPG, CAPSTD3
 from sb3_paramact.common.callbacks import ParamActivationCallback
-from sb3_paramact.zoo.registry import (
-    KNOWN_ALGOS,
-    VARIANTS,
-    build_callbacks,
-    build_model,
-    hyperparams_dir,
-    hyperparams_file,
-    known_envs,
-    load_hyperparams,
-    parse_policy_kwargs,
-)
+from sb3_paramact.heads.options import HEAD_VARIANTS
+from sb3_paramact.zoo.building import build_callbacks, build_model
+from sb3_paramact.zoo.registry import hyperparams_dir, hyperparams_file, known_envs, load_hyperparams
+from sb3_paramact.zoo.settings import KNOWN_ALGOS, parse_policy_kwargs
 
 PAPER_ENVS = ["Pendulum-v1", "LunarLanderContinuous-v3", "BipedalWalker-v3"]
 BUDGETS = {"Pendulum-v1": 20_000, "LunarLanderContinuous-v3": 300_000, "BipedalWalker-v3": 1_000_000}
@@ -42,7 +35,7 @@ ALGOS = {"ddpg": DDPG, "td3": TD3, "caps_ddpg": CAPSDDPG, "caps_td3": CAPSTD3}
 # The paper's settings are those of the deterministic algorithms; SAC/TQC's (rl-zoo3's) are in test_sac_policies.
 PAPER_ALGOS = tuple(ALGOS)
 TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500, "batch_size": 16}
-CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
 
 
 @pytest.fixture(autouse=True)
@@ -104,7 +97,7 @@ def test_paper_settings(algo: str, env_id: str) -> None:
 def test_variants_differ_only_in_policy(algo: str, env_id: str) -> None:
     param = load_hyperparams(algo, env_id, "param")
     classic = load_hyperparams(algo, env_id, "classic")
-    assert (param.pop("policy"), classic.pop("policy")) == (VARIANTS["param"], VARIANTS["classic"])
+    assert (param.pop("policy"), classic.pop("policy")) == (HEAD_VARIANTS["param"], HEAD_VARIANTS["classic"])
     assert param == classic
 
 
@@ -210,7 +203,7 @@ def test_policy_kwargs_strings_are_parsed_not_evaluated(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("algo", PAPER_ALGOS)
-@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("variant", sorted(HEAD_VARIANTS))
 def test_build_model_applies_the_settings(algo: str, variant: str) -> None:
     settings = load_hyperparams(algo, "Pendulum-v1", variant, TINY)
     model = build_model(algo, "Pendulum-v1", settings, seed=0)

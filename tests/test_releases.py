@@ -24,7 +24,7 @@ from stable_baselines3 import DDPG, SAC, TD3
 
 import sb3_paramact
 from sb3_paramact import CAPSSAC, CAPSTD3
-from sb3_paramact._moved import MOVED_MODULES
+from sb3_paramact._moved import MOVED_MODULES, PUBLIC_ALIASES
 from sb3_paramact.common.safe_load import safe_load
 
 DATA = Path(__file__).parent / "data"
@@ -84,7 +84,8 @@ def test_every_old_module_path_imports_the_module_that_holds_its_code(
         module = importlib.import_module(old)
     assert module is importlib.import_module(MOVED_MODULES[old])
     assert module.__spec__ is not None and module.__spec__.name == MOVED_MODULES[old]
-    assert any(issubclass(w.category, DeprecationWarning) and MOVED_MODULES[old] in str(w.message) for w in caught)
+    warned = any(issubclass(w.category, DeprecationWarning) and MOVED_MODULES[old] in str(w.message) for w in caught)
+    assert warned is (old not in PUBLIC_ALIASES)
 
 
 def test_an_old_path_loads_in_a_fresh_process_without_importing_the_package_first() -> None:

@@ -26,7 +26,8 @@ from sb3_paramact.heads.freezing import freeze_trunk, is_trunk_frozen, trainable
 from sb3_paramact.heads.policy import has_param_head
 from sb3_paramact.sac.policies import SAC_POLICY_ALIASES, StochasticClassicTanhActor, StochasticParamTanhActor
 from sb3_paramact.tqc.policies import TQC_POLICY_ALIASES
-from sb3_paramact.zoo.registry import build_model, load_hyperparams
+from sb3_paramact.zoo.building import build_model
+from sb3_paramact.zoo.registry import load_hyperparams
 
 ALGOS: list[type[OffPolicyAlgorithm]] = [SAC, TQC]
 ALIASES = {SAC: SAC_POLICY_ALIASES, TQC: TQC_POLICY_ALIASES}

@@ -20,11 +20,12 @@ from sb3_paramact.experiments.adapt.config import resolve_config
 from sb3_paramact.experiments.common import backends
 from sb3_paramact.experiments.common.backends import run_tasks as real_run_tasks
 from sb3_paramact.experiments.common.progress import StepReporter
+from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
 from sb3_paramact.experiments.compare.command import main as compare_main
-from sb3_paramact.experiments.compare.spec import RunSpec, open_store
+from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.worker import CompareTask, execute_task
-from sb3_paramact.zoo import registry
+from sb3_paramact.zoo import building, registry
 
 #: A grid that check_buildable builds in a moment; nothing here trains.
 SMALL = ["--seeds", "1", "--set", "learning_starts=100", "--set", "policy_kwargs={net_arch: [8]}"]
@@ -261,7 +262,7 @@ def saved_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An untrained ParamTanh DDPG model of Pendulum-v1, saved: adapt checks it and trains nothing here."""
     path = tmp_path_factory.mktemp("model") / "model.zip"
     settings = registry.load_hyperparams("ddpg", "Pendulum-v1", "param", {"policy_kwargs": {"net_arch": [8]}})
-    registry.build_model("ddpg", "Pendulum-v1", settings, seed=0).save(path)
+    building.build_model("ddpg", "Pendulum-v1", settings, seed=0).save(path)
     return path
 
 

@@ -27,14 +27,15 @@ from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy, ParamTanhSACPolicy
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.tqc.policies import ClassicTanhTQCPolicy
 from sb3_paramact.zoo.hyperparams_command import main as hyperparams_main
-from sb3_paramact.zoo.registry import KNOWN_ALGOS, hyperparams_dir, hyperparams_file, load_hyperparams
+from sb3_paramact.zoo.registry import hyperparams_dir, hyperparams_file, load_hyperparams
+from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 ENV_ID = "Pendulum-v1"
 ALGOS = {"ddpg": DDPG, "td3": TD3}
 POLICIES = {"param": ParamTanhPolicy, "classic": ClassicTanhPolicy}
 # SAC and TQC: one run each (rl-zoo3's tuned settings; the registry's paper settings are DDPG/TD3's).
 STOCHASTIC_RUNS = {("sac", "param"): (SAC, ParamTanhSACPolicy), ("tqc", "classic"): (TQC, ClassicTanhTQCPolicy)}
-CALLBACK = "sb3_paramact.common.callbacks.ParamActivationCallback"
+CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
 REPO = Path(__file__).resolve().parent.parent
 RUNS = [(algo, variant) for algo in ALGOS for variant in HEAD_VARIANTS]  # ddpg, td3
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}

@@ -29,7 +29,8 @@ from sb3_paramact.experiments.common.progress import StepReportCallback, StepRep
 from sb3_paramact.experiments.common.records import Damage, RunStore, make_record, sha256
 from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts, trunk_parameters
-from sb3_paramact.zoo.registry import ALGO_CLASSES, build_callbacks, build_model, make_action_noise
+from sb3_paramact.zoo.building import build_callbacks, build_model, make_action_noise
+from sb3_paramact.zoo.settings import ALGO_CLASSES
 
 #: The fine-tuning arms; ``no_adaptation`` comes from the ``baseline`` cell.
 FINE_TUNING_ARMS: tuple[str, ...] = ("head_only", "full")

@@ -53,10 +53,10 @@ from sb3_paramact.experiments.common.backends import (
     stop_message,
 )
 from sb3_paramact.experiments.common.locks import holding
-from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir, parse_setting
+from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir
 from sb3_paramact.experiments.common.records import atomic_write_text
 from sb3_paramact.heads.options import HEAD_VARIANTS
-from sb3_paramact.zoo.registry import KNOWN_ALGOS
+from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 #: The algorithms ``adapt`` fine-tunes (CAPS forms are trained by ``compare``).
 BASE_ALGOS: tuple[str, ...] = tuple(algo for algo in KNOWN_ALGOS if not algo.startswith("caps_"))
@@ -91,14 +91,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="a compare output folder: adapt the best model of each of its finished runs of --algo on --env, "
         "one per variant and seed (default seeds: those with a run of every variant; --seeds picks among "
         "them). Loading a model runs code stored in it: give only folders you trust",
-    )
-    parser.add_argument(
-        "--hyperparams",
-        nargs="+",
-        type=parse_setting,
-        default=[],
-        metavar="KEY=VALUE",
-        help="the same as --set (kept for older scripts)",
     )
     parser.add_argument("--adapt-steps", type=_int_at_least("--adapt-steps", 1), help="env steps of adaptation")
     parser.add_argument("--eval-every", type=_int_at_least("--eval-every", 1), help="steps between evaluations")
@@ -158,7 +150,7 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
     :raises ValueError: if ``out`` holds results of a different configuration
     """
     path = out / "config.json"
-    text = json.dumps(config, indent=1, sort_keys=True)
+    text = json.dumps(config, indent=1, sort_keys=True, default=str)  # a class in policy_kwargs: its name
     current = json.loads(text)
     if path.is_file():
         previous = json.loads(path.read_text(encoding="utf-8"))
@@ -220,7 +212,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run ``sb3-paramact adapt``; returns the process exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.overrides = [*args.overrides, *args.hyperparams]
     try:
         require_extra("experiments", ("sb3_paramact.experiments.stats",), "this command")  # scipy, for the report
     except MissingExtraError as error:

@@ -9,15 +9,18 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_paramact.algorithms import policy_variant
 from sb3_paramact.common.safe_load import file_algorithms
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actuator
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
 from sb3_paramact.experiments.common.presets import Preset, take_budget
+from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND, open_compare_store
 from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
-from sb3_paramact.experiments.compare.spec import RECORD_KIND, open_store
 from sb3_paramact.heads.options import HEAD_VARIANTS
-from sb3_paramact.zoo.registry import ALGO_CLASSES, check_buildable, known_envs, load_hyperparams, refuse_unapplied
+from sb3_paramact.zoo.building import check_buildable
+from sb3_paramact.zoo.registry import known_envs, load_hyperparams
+from sb3_paramact.zoo.settings import ALGO_CLASSES, refuse_unapplied
 
 #: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
 APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
@@ -25,21 +28,6 @@ APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
 GIVEN_MODEL_KEYS: tuple[str, ...] = ("noise_type", "noise_std", "env_kwargs")
 #: The actuator-change options, as ``ActuatorResponseWrapper`` arguments.
 RESPONSE_OPTIONS: tuple[str, ...] = ("gain", "bias", "deadzone", "saturation", "time_constant")
-
-
-def variant_of(model: Any) -> str:
-    """The variant (``"param"`` or ``"classic"``) of a model, from its policy's registered name.
-
-    :raises ValueError: for a policy of neither kind
-    """
-    names = [name for name, cls in model.policy_aliases.items() if cls is type(model.policy)]
-    for variant, policy in HEAD_VARIANTS.items():
-        if any(name.endswith(policy) for name in names):
-            return variant
-    raise ValueError(
-        f"the model's policy {type(model.policy).__name__} is neither a ParamTanh nor a ClassicTanh policy "
-        f"(the forms {sorted(HEAD_VARIANTS.values())} of its algorithm)"
-    )
 
 
 def algo_of(model: Any) -> str:
@@ -94,7 +82,7 @@ def _checked_variant(path: Path, algo: str, probe: gym.Env, option: str = "--mod
                 f"{option} {str(path)!r} was trained with {what} {getattr(model, what)}, but --env "
                 f"{probe.spec.id if probe.spec else probe} has {getattr(probe, what)}"
             )
-    return variant_of(model)
+    return policy_variant(model.policy)
 
 
 def _given_models(paths: list[Path], algo: str, probe: gym.Env) -> dict[str, str]:
@@ -118,10 +106,10 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
         raise ValueError(f"{option} is not a compare output folder (it has no records/)")
     env_id = probe.spec.id if probe.spec else str(probe)
     found: dict[str, dict[str, str]] = {}
-    store = open_store(Path(directory))
+    store = open_compare_store(Path(directory))
     for record in store.records():
         config = record["config"]
-        if record["kind"] != RECORD_KIND or config["algo"] != algo or config["env_id"] != env_id:
+        if record["kind"] != COMPARE_RECORD_KIND or config["algo"] != algo or config["env_id"] != env_id:
             continue
         variant, seed = config["variant"], str(config["seed"])
         if variant not in HEAD_VARIANTS:
@@ -229,7 +217,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
-    overrides = {**preset.overrides, **set_overrides}
+    overrides = preset.overrides_for(env_id, set_overrides)
     if preset.n_timesteps is not None:
         overrides["n_timesteps"] = preset.n_timesteps
     settings: dict[str, dict[str, Any]] = {}

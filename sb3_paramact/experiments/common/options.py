@@ -28,21 +28,6 @@ def positive_int(name: str) -> Callable[[str], int]:
     return parse
 
 
-def non_negative_int(name: str) -> Callable[[str], int]:
-    """An argparse ``type`` accepting integers >= 0, with an error that names ``name``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {text!r}") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {value}")
-        return value
-
-    return parse
-
-
 def parse_seeds(text: str) -> tuple[int, ...]:
     """``--seeds``: a count ``N`` (seeds ``0 .. N-1``) or a comma list of distinct seeds (``1,2,3``)."""
     parts = [part.strip() for part in text.split(",") if part.strip()]

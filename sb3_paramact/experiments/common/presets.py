@@ -15,7 +15,7 @@ class Preset:
 
     :param description: One line for ``--help`` and the report
     :param envs: Environments (keys of the hyperparameter registry); ``adapt`` takes the first
-    :param algo: A key of :data:`sb3_paramact.zoo.registry.ALGO_CLASSES`
+    :param algo: A key of :data:`sb3_paramact.zoo.settings.ALGO_CLASSES`
     :param seeds: Training seeds, one model per variant and seed
     :param n_timesteps: Training budget; None takes the registry's budget of each env
     :param eval_episodes: Episodes per evaluation during training (compare) or adaptation (adapt)

@@ -261,3 +261,21 @@ class RunStore:
     def records(self) -> list[dict[str, Any]]:
         """Every record that verifies, ordered by run id."""
         return [self.load(run_id) for run_id in self.run_ids() if self.is_done(run_id)]
+
+
+#: The kind of a compare record, and the result fields it must have to be reused.
+COMPARE_RECORD_KIND = "compare-run"
+COMPARE_RECORD_FIELDS: tuple[str, ...] = (
+    "policy_class",
+    "curve",
+    "best_timestep",
+    "best_eval_mean",
+    "test_mean_reward",
+    "episodes",
+    "train_seconds",
+)
+
+
+def open_compare_store(out_dir: Path) -> RunStore:
+    """The finished runs of a ``compare`` output folder (``adapt --models-from`` reads them too)."""
+    return RunStore(out_dir, {COMPARE_RECORD_KIND: COMPARE_RECORD_FIELDS})

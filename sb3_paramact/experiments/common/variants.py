@@ -1,6 +1,6 @@
 """The actor variants the experiments compare: a policy, optionally with CAPS or the lock/unlock schedule.
 
-``param`` and ``classic`` are the paper's pair (:data:`sb3_paramact.td3.policies.VARIANTS`); the others put
+``param`` and ``classic`` are the paper's pair (:data:`sb3_paramact.heads.options.HEAD_VARIANTS`); the others put
 the head beside the field's answers: SB3's plain ``MlpPolicy``, CAPS smoothing (Mysore et al. 2021) on
 each head, and the paper's future work, training that alternates between the trunk and the head.
 """
@@ -12,11 +12,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from sb3_paramact.heads.options import HEAD_VARIANTS
-from sb3_paramact.zoo.registry import CAPS_ALGO_OF, load_hyperparams, validate_settings
+from sb3_paramact.zoo.registry import compose_settings
+from sb3_paramact.zoo.settings import CAPS_ALGO_OF, Settings, validate_settings
 
 #: Fraction of the training budget that each phase of the ``*-lockstep`` variants lasts.
 LOCKSTEP_PHASE_FRACTION = 0.1
-LOCKSTEP_CALLBACK = "sb3_paramact.heads.schedule.LockUnlockSchedule"
+LOCKSTEP_CALLBACK = "sb3_paramact.schedule.LockUnlockSchedule"  # the 0.2.0 name: run ids hash it
 
 
 @dataclass(frozen=True)
@@ -46,8 +47,10 @@ class Variant:
             raise ValueError(f"CAPS variants need --algo among {sorted(CAPS_ALGO_OF)}, got {algo!r}")
         return CAPS_ALGO_OF[algo]
 
-    def settings(self, algo: str, env_id: str, overrides: dict[str, Any], n_timesteps: int | None) -> dict[str, Any]:
+    def settings(self, algo: str, env_id: str, overrides: dict[str, Any], n_timesteps: int | None) -> Settings:
         """The registry's settings of ``env_id`` for this variant: its policy, and its schedule callback.
+
+        Validated once, here; the grid, the worker and the model builder take them as they are.
 
         :param algo: The command's algorithm (the CAPS form is taken here)
         :param env_id: A registry env id
@@ -57,10 +60,10 @@ class Variant:
         overrides = dict(overrides)
         if n_timesteps is not None:
             overrides["n_timesteps"] = n_timesteps
-        settings = load_hyperparams(self.algo(algo), env_id, "param", overrides)
-        settings["policy"] = self.policy
+        settings = compose_settings(self.algo(algo), env_id, self.policy, overrides)
         if self.lockstep:
-            phase = max(1, int(settings["n_timesteps"] * LOCKSTEP_PHASE_FRACTION))
+            budget = settings["n_timesteps"]  # checked below, with the rest; a bad one gives phases of 1 until then
+            phase = max(1, int(budget * LOCKSTEP_PHASE_FRACTION)) if isinstance(budget, int | float) else 1
             entries = settings.get("callback") or []
             entries = copy.deepcopy(entries if isinstance(entries, list) else [entries])
             entries.append({LOCKSTEP_CALLBACK: {"trunk_steps": phase, "head_steps": phase}})

@@ -24,11 +24,12 @@ from sb3_paramact.experiments.common.options import (
 )
 from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.progress import summary_counts
+from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.presets import PRESETS
-from sb3_paramact.experiments.compare.spec import RunSpec, open_store
-from sb3_paramact.zoo.registry import KNOWN_ALGOS
+from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
 

@@ -8,7 +8,9 @@ from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import RunSpec
-from sb3_paramact.zoo.registry import check_buildable, known_envs, refuse_unapplied
+from sb3_paramact.zoo.building import check_buildable
+from sb3_paramact.zoo.registry import known_envs
+from sb3_paramact.zoo.settings import refuse_unapplied
 
 
 def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:

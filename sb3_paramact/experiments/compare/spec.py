@@ -5,28 +5,9 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
-from sb3_paramact.experiments.common.records import RunStore
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE, TEST_SEED_BASE
-
-#: The kind of a compare record, and the result fields it must have to be reused.
-RECORD_KIND = "compare-run"
-RECORD_FIELDS: tuple[str, ...] = (
-    "policy_class",
-    "curve",
-    "best_timestep",
-    "best_eval_mean",
-    "test_mean_reward",
-    "episodes",
-    "train_seconds",
-)
-
-
-def open_store(out_dir: Path) -> RunStore:
-    """The finished runs of a comparison in ``out_dir``."""
-    return RunStore(out_dir, {RECORD_KIND: RECORD_FIELDS})
 
 
 @dataclass(frozen=True)
@@ -66,10 +47,6 @@ class RunSpec:
         if data["train_episode_steps"] is None:
             del data["train_episode_steps"]
         return data
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RunSpec:
-        return cls(**data)
 
     @property
     def config_hash(self) -> str:

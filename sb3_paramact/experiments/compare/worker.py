@@ -23,11 +23,13 @@ from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
+from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND as RECORD_KIND
 from sb3_paramact.experiments.common.records import make_record
 from sb3_paramact.experiments.common.scratch import scratch_folder
-from sb3_paramact.experiments.compare.spec import RECORD_KIND, RunSpec
+from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.heads.policy import has_param_head
-from sb3_paramact.zoo.registry import ALGO_CLASSES, build_callbacks, build_model
+from sb3_paramact.zoo.building import build_callbacks, build_model
+from sb3_paramact.zoo.settings import ALGO_CLASSES
 
 
 class BestCheckpointCallback(BaseCallback):

@@ -1,0 +1,54 @@
+"""The package's dependencies point one way: each part imports only the parts below it."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "sb3_paramact"
+#: Lowest first; a part may import the parts before it. ``tqc`` and ``caps`` build on ``sac`` and ``td3``;
+#: ``algorithms`` names the families' policies by string, imported when asked for.
+ORDER: tuple[str, ...] = (
+    "_moved", "heads", "td3", "sac", "tqc", "algorithms", "common", "caps", "zoo", "export", "experiments", "cli",
+)  # fmt: skip
+#: Parts that import the package root: it registers the policy names, which loading a file needs.
+IMPORT_THE_ROOT = {"export", "cli"}
+
+
+def _part(path: Path) -> str:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return parts[0]
+
+
+def _imports(path: Path) -> set[str]:
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "sb3_paramact":
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names if alias.name.split(".")[0] == "sb3_paramact"]
+        for name in names:
+            dotted = name.split(".")
+            found.add(dotted[1] if len(dotted) > 1 else "__init__")
+    return found
+
+
+MODULES = sorted(p for p in PACKAGE.rglob("*.py") if _part(p) in ORDER)
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_a_module_imports_only_the_parts_below_its_own(path: Path) -> None:
+    part = _part(path)
+    below = set(ORDER[: ORDER.index(part) + 1])
+    allowed = below | ({"__init__"} if part in IMPORT_THE_ROOT else set())
+    assert _imports(path) <= allowed, f"{part} may import {sorted(allowed)}"
+
+
+def test_every_part_of_the_package_has_a_place_in_the_order() -> None:
+    parts = {_part(p) for p in PACKAGE.rglob("*.py")} - {"__init__", "__main__"}
+    assert parts == set(ORDER)
+    flat = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert flat == ["__init__.py", "__main__.py", "_moved.py", "algorithms.py", "cli.py"]  # the rest is by concern
