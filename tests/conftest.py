@@ -1,5 +1,6 @@
 """Shared test settings: one torch thread, so that tests are reproducible and do not oversubscribe."""
 
+import inspect
 import os
 from collections.abc import Iterator
 
@@ -23,3 +24,28 @@ def _sb3_log_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
         os.environ.pop("SB3_LOGDIR", None)
     else:
         os.environ["SB3_LOGDIR"] = previous
+
+
+#: Modules whose tests run commands end to end (a grid, the rl-zoo3 CLI, the documents' blocks): slow as a whole.
+END_TO_END_MODULES = frozenset(
+    {"test_adapt", "test_compare", "test_interruptions", "test_zoo_cli", "test_caps_zoo", "test_docs", "test_examples"}
+)
+#: What a test's own code calls when it starts another Python process.
+_SUBPROCESS_CALLS = ("subprocess.", "run_cli(", "run_without(", "run_command_without(", "sys.executable")
+
+
+def _starts_a_process(item: pytest.Item) -> bool:
+    function = getattr(item, "function", None)
+    try:
+        source = inspect.getsource(function) if function is not None else ""
+    except (OSError, TypeError):
+        return False
+    return any(call in source for call in _SUBPROCESS_CALLS)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark ``slow`` every end-to-end test and every test that starts a process (``-m "not slow"`` leaves them out)."""
+    for item in items:
+        module = getattr(item, "module", None)
+        if (module is not None and module.__name__.rsplit(".", 1)[-1] in END_TO_END_MODULES) or _starts_a_process(item):
+            item.add_marker(pytest.mark.slow)

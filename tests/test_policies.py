@@ -48,7 +48,11 @@ def test_learn_each_policy(algo: type[TD3], policy: str) -> None:
     assert isinstance(model.actor, expected) and isinstance(model.actor_target, expected)
     obs = env.observation_space.sample()
     action, _ = model.predict(obs, deterministic=True)
-    assert env.action_space.contains(action)
+    # predict is the actor's [-1, 1] output mapped affinely to the bounds: the final clip removes only rounding
+    with th.no_grad():
+        squashed = model.actor(model.policy.obs_to_tensor(obs)[0]).numpy()[0]
+    low, high = env.action_space.low, env.action_space.high
+    np.testing.assert_allclose(action, low + (squashed + 1.0) * 0.5 * (high - low), atol=1e-5)
 
 
 @pytest.mark.parametrize("algo", ALGOS)

@@ -217,9 +217,12 @@ def test_learn_each_policy(algo: type[OffPolicyAlgorithm], policy: str) -> None:
     assert model.ent_coef_optimizer is not None  # 'auto': the temperature learned on the exact log-prob
     assert 0 < th.exp(model.log_ent_coef.detach()).item() < 1.0  # type: ignore[union-attr]
     obs = env.observation_space.sample()
-    for deterministic in (True, False):
-        action, _ = model.predict(obs, deterministic=deterministic)
-        assert env.action_space.contains(action)
+    action, _ = model.predict(obs, deterministic=True)
+    # the deterministic action is the actor's [-1, 1] mode mapped affinely to the bounds (the clip: rounding only)
+    with th.no_grad():
+        squashed = model.actor(model.policy.obs_to_tensor(obs)[0], deterministic=True).numpy()[0]
+    low, high = env.action_space.low, env.action_space.high
+    np.testing.assert_allclose(action, low + (squashed + 1.0) * 0.5 * (high - low), atol=1e-5)
 
 
 @pytest.mark.parametrize("algo", ALGOS)

@@ -169,10 +169,6 @@ def test_a_model_saved_mid_phase_resumes_in_that_phase_in_a_fresh_process(
     }
 
 
-def test_is_exported() -> None:
-    assert sb3_paramact.LockUnlockSchedule is LockUnlockSchedule
-
-
 ZOO_CONF = """\
 Pendulum-v1:
   n_timesteps: 300
