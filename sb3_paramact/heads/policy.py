@@ -7,12 +7,14 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
 from sb3_paramact.heads.layout import upgrade_optimizer_on_load
-from sb3_paramact.heads.options import HEAD_VARIANTS, HeadOptions
+from sb3_paramact.heads.options import DEFAULT_K_RANGE, HEAD_VARIANTS, HeadOptions, Squash
 
 if TYPE_CHECKING:
     _PolicyBase = BasePolicy
@@ -153,13 +155,142 @@ class HeadPolicyMixin(HeadOptionAttributes, _PolicyBase):
         return np.clip(action, self.action_space.low, self.action_space.high)
 
 
+class ParamHeadPolicy(HeadPolicyMixin):
+    """The constructor of every family's ParamTanh policy: placed before ``TD3Policy``, ``SACPolicy`` or ``TQCPolicy``.
+
+    The family's policy sets ``actor_class``; the head options are checked once, here, into ``head_options``.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (a ``Box`` with finite bounds)
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: The specification of the policy and value networks
+    :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``; the paper's limits by default
+    :param k_init: Slope at initialisation (1: the actor is SB3's own at initialisation)
+    :param branch_from: ``"pre_action"`` (the Gaussian mean) or ``"features"`` (last hidden layer)
+    :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
+    :param weight_norm: Weight-normalise the two branch layers
+    :param kwargs: The family's SB3 policy's other arguments (``activation_fn``, ``features_extractor_class``, ...)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        *,
+        k_range: tuple[float, float] = DEFAULT_K_RANGE,
+        k_init: float = 1.0,
+        branch_from: str = "pre_action",
+        squash: Squash = "tanh",
+        weight_norm: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        options = HeadOptions(
+            weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
+        )
+        kwargs["features_extractor_class"] = self._take_head_options(
+            options, observation_space, action_space, kwargs.get("features_extractor_class")
+        )
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)  # type: ignore[call-arg]
+
+
+class ClassicHeadPolicy(HeadPolicyMixin):
+    """The constructor of every family's classic-head policy: placed before the family's SB3 policy.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (a ``Box`` with finite bounds)
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: The specification of the policy and value networks
+    :param weight_norm: Weight-normalise the two head layers
+    :param kwargs: The family's SB3 policy's other arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        *,
+        weight_norm: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        kwargs["features_extractor_class"] = self._take_head_options(
+            HeadOptions.classic(weight_norm), observation_space, action_space, kwargs.get("features_extractor_class")
+        )
+        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)  # type: ignore[call-arg]
+
+
 class HeadActorMixin(HeadOptionAttributes):
     """What the actors of every family do with their ``head_options``: check that they fit the actor's head."""
 
     #: Whether the actor's head is the parameterised one; its ``head_options`` must say the same.
     parameterised: ClassVar[bool]
 
+    num_actuators: int
+    net_arch: list[int]
+    features_dim: int
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        *args: Any,
+        head_options: HeadOptions,
+        **kwargs: Any,
+    ) -> None:
+        """The family's SB3 actor (its arguments), fitted to the head, then the head of ``head_options``."""
+        self._check_variant(head_options)
+        super().__init__(observation_space, check_action_space(action_space), *args, **kwargs)  # type: ignore[call-arg]
+        self.num_actuators = get_action_dim(action_space)
+        self.head_options = head_options
+        self._fit_to_head()
+        self.head = self._make_head(self.net_arch[-1] if len(self.net_arch) > 0 else self.features_dim)
+
+    def _fit_to_head(self) -> None:
+        """What the family's actor changes in SB3's before the head is built (its last tanh, its distribution)."""
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data.update(head_options=self.head_options)
+        return data  # type: ignore[no-any-return]
+
+    def _make_head(self, hidden_dim: int) -> nn.Module:
+        """The action head of ``head_options``, for a trunk whose last hidden layer has ``hidden_dim`` units."""
+        if self.head_options.parameterised:
+            return ParamTanh.from_options(self.num_actuators, hidden_dim, self.head_options)
+        return ClassicTanh(self.num_actuators, weight_norm=self.head_options.weight_norm)
+
     def _check_variant(self, head_options: HeadOptions) -> None:
         if not isinstance(head_options, HeadOptions) or head_options.parameterised != self.parameterised:
             kind = "a parameterised" if self.parameterised else "a classic"
             raise TypeError(f"{type(self).__name__} needs {kind} HeadOptions, got {head_options!r}")
+
+
+_FORMS: dict[str, type[BaseFeaturesExtractor]] = {"Cnn": NatureCNN, "MultiInput": CombinedExtractor}
+
+
+def observation_forms(param_policy: type[Any], classic_policy: type[Any]) -> dict[str, Any]:
+    """The six policy names of a family: the Mlp forms given, and their Cnn and MultiInput forms made here.
+
+    Each made form is a subclass whose only change is its default features extractor (``NatureCNN`` for
+    images, ``CombinedExtractor`` for ``Dict`` observations), named ``Cnn<Class>``/``MultiInput<Class>`` in the
+    module of its base, where the caller binds it, so that saved models name it as any class.
+
+    :param param_policy: The family's ``ParamTanh`` policy (``ParamTanhPolicy``, ``ParamTanhSACPolicy``, ...)
+    :param classic_policy: The family's classic-head policy
+    :return: Registered name (``"ParamTanhPolicy"``, ``"CnnParamTanhPolicy"``, ...) -> class
+    """
+    aliases: dict[str, Any] = {}
+    for variant, base in (("param", param_policy), ("classic", classic_policy)):
+        name = HEAD_VARIANTS[variant]
+        aliases[name] = base
+        for prefix, extractor in _FORMS.items():
+            form_name = f"{prefix}{base.__name__}"
+            doc = f":class:`{base.__name__}` with ``{extractor.__name__}`` as its default features extractor."
+            attributes = {"__doc__": doc, "__module__": base.__module__, "__qualname__": form_name,
+                          "default_features_extractor_class": extractor}  # fmt: skip
+            aliases[f"{prefix}{name}"] = type(form_name, (base,), attributes)
+    order = [f"{prefix}{HEAD_VARIANTS[v]}" for v in ("param", "classic") for prefix in ("", "Cnn", "MultiInput")]
+    return {name: aliases[name] for name in order}

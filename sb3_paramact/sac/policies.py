@@ -20,22 +20,15 @@ fine-tuning (:mod:`sb3_paramact.heads.freezing`) trains the same ``2 (n^2 + n)``
 
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.distributions import StateDependentNoiseDistribution
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.torch_layers import CombinedExtractor, NatureCNN
-from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor, SACPolicy
-from torch import nn
 
 from sb3_paramact.heads.distributions import ParamSquashedGaussianDistribution, squash_actions
 from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
-from sb3_paramact.heads.options import DEFAULT_K_RANGE, HeadOptions, Squash
-from sb3_paramact.heads.policy import HeadActorMixin, HeadPolicyMixin, check_action_space
+from sb3_paramact.heads.policy import ClassicHeadPolicy, HeadActorMixin, ParamHeadPolicy, observation_forms
 
 
 class _StochasticHeadActor(HeadActorMixin, Actor):
@@ -47,51 +40,13 @@ class _StochasticHeadActor(HeadActorMixin, Actor):
 
     action_dist: ParamSquashedGaussianDistribution  # type: ignore[assignment]
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        use_sde: bool = False,
-        log_std_init: float = -3,
-        full_std: bool = True,
-        use_expln: bool = False,
-        clip_mean: float = 2.0,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        self._check_variant(head_options)
-        super().__init__(
-            observation_space,
-            check_action_space(action_space),
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            use_sde,
-            log_std_init,
-            full_std,
-            use_expln,
-            clip_mean,
-            normalize_images,
-        )
-        self.num_actuators = int(np.prod(self.action_space.shape))
-        self.head_options = head_options
-        squash = head_options.squash if head_options.parameterised else "tanh"
+    def _fit_to_head(self) -> None:
+        squash = self.head_options.squash if self.head_options.parameterised else "tanh"
         gaussian = None
         if isinstance(self.action_dist, StateDependentNoiseDistribution):
             gaussian = self.action_dist
             gaussian.bijector = None  # the head squashes instead (SB3 built mu and log_std with it: keep them)
         self.action_dist = ParamSquashedGaussianDistribution(self.num_actuators, squash, gaussian)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(head_options=self.head_options)
-        return data
 
     def get_std(self) -> th.Tensor:
         """The standard deviation of gSDE's exploration weights (as SB3's actor; only with ``use_sde``)."""
@@ -144,63 +99,11 @@ class _StochasticHeadActor(HeadActorMixin, Actor):
 class StochasticParamTanhActor(_StochasticHeadActor):
     """SAC/TQC actor: ``u ~ N(mu, sigma)``, action ``tanh(k (u - x0))`` with learned ``k`` and ``x0`` per actuator.
 
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param net_arch: Hidden layer sizes of the trunk ``latent_pi``
-    :param features_extractor: Network to extract features
-    :param features_dim: Number of features
-    :param activation_fn: Activation function of the hidden layers
-    :param use_sde: Draw ``u`` with gSDE
-    :param log_std_init: Initial value of the log standard deviation (gSDE)
-    :param full_std: gSDE: one standard deviation per (feature, action) pair
-    :param use_expln: gSDE: ``expln`` instead of ``exp`` for the standard deviation
-    :param clip_mean: gSDE: clip the Gaussian mean to ``[-clip_mean, clip_mean]`` (0: no clip)
-    :param normalize_images: Whether to divide images by 255
-    :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``
-    :param k_init: Slope at initialisation
-    :param branch_from: ``"pre_action"`` (the branches read the Gaussian mean) or ``"features"`` (the last
-        hidden layer)
-    :param squash: ``"tanh"`` or ``"sigmoid"`` (``2 sigmoid(k (u - x0)) - 1``)
-    :param weight_norm: Weight-normalise the two branch layers
+    The arguments are SB3's SAC ``Actor``'s, and a parameterised ``head_options``.
     """
 
     head: ParamTanh
     parameterised = True
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        use_sde: bool = False,
-        log_std_init: float = -3,
-        full_std: bool = True,
-        use_expln: bool = False,
-        clip_mean: float = 2.0,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            use_sde,
-            log_std_init,
-            full_std,
-            use_expln,
-            clip_mean,
-            normalize_images,
-            head_options=head_options,
-        )
-        hidden_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
-        self.head = ParamTanh.from_options(self.num_actuators, hidden_dim, head_options)
 
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         k, x0 = self.head.activation_parameters(pre_action if self.branch_from == "pre_action" else latent_pi)
@@ -222,175 +125,40 @@ class StochasticClassicTanhActor(_StochasticHeadActor):
 
     Same parameter count as a :class:`StochasticParamTanhActor` with ``branch_from="pre_action"``.
 
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param net_arch: Hidden layer sizes of the trunk ``latent_pi``
-    :param features_extractor: Network to extract features
-    :param features_dim: Number of features
-    :param activation_fn: Activation function of the hidden layers
-    :param use_sde: Draw ``u`` with gSDE
-    :param log_std_init: Initial value of the log standard deviation (gSDE)
-    :param full_std: gSDE: one standard deviation per (feature, action) pair
-    :param use_expln: gSDE: ``expln`` instead of ``exp`` for the standard deviation
-    :param clip_mean: gSDE: clip ``mu`` (before the classic layers) to ``[-clip_mean, clip_mean]`` (0: no clip)
-    :param normalize_images: Whether to divide images by 255
-    :param weight_norm: Weight-normalise the two head layers
+    The arguments are SB3's SAC ``Actor``'s, and a classic ``head_options``.
     """
 
     head: ClassicTanh
     parameterised = False
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        use_sde: bool = False,
-        log_std_init: float = -3,
-        full_std: bool = True,
-        use_expln: bool = False,
-        clip_mean: float = 2.0,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            use_sde,
-            log_std_init,
-            full_std,
-            use_expln,
-            clip_mean,
-            normalize_images,
-            head_options=head_options,
-        )
-        self.head = ClassicTanh(self.num_actuators, weight_norm=head_options.weight_norm)
-
     def _squash_params(self, pre_action: th.Tensor, latent_pi: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         return self.head.logits(pre_action), {}
 
 
-def stochastic_head_kwargs(
-    head: HeadPolicyMixin,
-    observation_space: spaces.Space,
-    options: HeadOptions,
-    action_space: spaces.Space,
-    kwargs: dict[str, Any],
-) -> dict[str, Any]:
-    """``SACPolicy``'s or ``TQCPolicy``'s other arguments, with the head's features extractor class settled."""
-    features_extractor_class = head._take_head_options(
-        options, observation_space, action_space, kwargs.get("features_extractor_class")
-    )
-    return dict(kwargs, features_extractor_class=features_extractor_class)
-
-
-class ParamTanhSACPolicy(HeadPolicyMixin, SACPolicy):
+class ParamTanhSACPolicy(ParamHeadPolicy, SACPolicy):
     """SAC policy whose actor squashes its Gaussian sample by ``tanh(k (u - x0))`` (:class:`StochasticParamTanhActor`).
 
     Use it as ``SAC("ParamTanhPolicy", env)`` after ``import sb3_paramact``. The head options go into
-    ``policy_kwargs`` and are saved with the model.
-
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
-    :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``; the paper's limits by default
-    :param k_init: Slope at initialisation (1: the policy is SB3's SAC actor)
-    :param branch_from: ``"pre_action"`` (the Gaussian mean) or ``"features"`` (last hidden layer)
-    :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
-    :param weight_norm: Weight-normalise the two branch layers
-    :param kwargs: ``SACPolicy``'s other arguments (``use_sde``, ``log_std_init``, ``features_extractor_class``, ...)
+    ``policy_kwargs`` and are saved with the model; the arguments are
+    :class:`~sb3_paramact.heads.policy.ParamHeadPolicy`'s (``use_sde``, ``log_std_init``, ... among ``kwargs``).
     """
 
     actor_class = StochasticParamTanhActor
     actor: StochasticParamTanhActor
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        *,
-        k_range: tuple[float, float] = DEFAULT_K_RANGE,
-        k_init: float = 1.0,
-        branch_from: str = "pre_action",
-        squash: Squash = "tanh",
-        weight_norm: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        options = HeadOptions(
-            weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
-        )
-        kwargs = stochastic_head_kwargs(self, observation_space, options, action_space, kwargs)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
-
-class ClassicTanhSACPolicy(HeadPolicyMixin, SACPolicy):
+class ClassicTanhSACPolicy(ClassicHeadPolicy, SACPolicy):
     """SAC policy with the matched baseline :class:`StochasticClassicTanhActor` (``SAC("ClassicTanhPolicy", env)``).
 
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
-    :param weight_norm: Weight-normalise the two head layers
-    :param kwargs: ``SACPolicy``'s other arguments
+    The arguments are :class:`~sb3_paramact.heads.policy.ClassicHeadPolicy`'s.
     """
 
     actor_class = StochasticClassicTanhActor
     actor: StochasticClassicTanhActor
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        *,
-        weight_norm: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        kwargs = stochastic_head_kwargs(self, observation_space, HeadOptions.classic(weight_norm), action_space, kwargs)
-        super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)
 
-
-class CnnParamTanhSACPolicy(ParamTanhSACPolicy):
-    """:class:`ParamTanhSACPolicy` for image observations (``NatureCNN`` features extractor by default)."""
-
-    default_features_extractor_class = NatureCNN
-
-
-class MultiInputParamTanhSACPolicy(ParamTanhSACPolicy):
-    """:class:`ParamTanhSACPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
-
-    default_features_extractor_class = CombinedExtractor
-
-
-class CnnClassicTanhSACPolicy(ClassicTanhSACPolicy):
-    """:class:`ClassicTanhSACPolicy` for image observations (``NatureCNN`` features extractor by default)."""
-
-    default_features_extractor_class = NatureCNN
-
-
-class MultiInputClassicTanhSACPolicy(ClassicTanhSACPolicy):
-    """:class:`ClassicTanhSACPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
-
-    default_features_extractor_class = CombinedExtractor
-
-
-SAC_POLICY_ALIASES: dict[str, type[BasePolicy]] = {
-    "ParamTanhPolicy": ParamTanhSACPolicy,
-    "CnnParamTanhPolicy": CnnParamTanhSACPolicy,
-    "MultiInputParamTanhPolicy": MultiInputParamTanhSACPolicy,
-    "ClassicTanhPolicy": ClassicTanhSACPolicy,
-    "CnnClassicTanhPolicy": CnnClassicTanhSACPolicy,
-    "MultiInputClassicTanhPolicy": MultiInputClassicTanhSACPolicy,
-}
+SAC_POLICY_ALIASES: dict[str, type[BasePolicy]] = observation_forms(ParamTanhSACPolicy, ClassicTanhSACPolicy)
+CnnParamTanhSACPolicy = SAC_POLICY_ALIASES["CnnParamTanhPolicy"]
+MultiInputParamTanhSACPolicy = SAC_POLICY_ALIASES["MultiInputParamTanhPolicy"]
+CnnClassicTanhSACPolicy = SAC_POLICY_ALIASES["CnnClassicTanhPolicy"]
+MultiInputClassicTanhSACPolicy = SAC_POLICY_ALIASES["MultiInputClassicTanhPolicy"]

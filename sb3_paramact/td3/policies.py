@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch as th
-from gymnasium import spaces
-from stable_baselines3.common.preprocessing import get_action_dim
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, NatureCNN
-from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
 from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
-from sb3_paramact.heads.options import DEFAULT_K_RANGE, HeadOptions, Squash
-from sb3_paramact.heads.policy import HeadActorMixin, HeadPolicyMixin, check_action_space
+from sb3_paramact.heads.policy import ClassicHeadPolicy, HeadActorMixin, ParamHeadPolicy, observation_forms
 
 
 class _HeadActor(HeadActorMixin, Actor):
@@ -24,79 +18,19 @@ class _HeadActor(HeadActorMixin, Actor):
     the pre-action ``x`` and its weights are interchangeable with those of an ``MlpPolicy`` actor.
     """
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        self._check_variant(head_options)
-        super().__init__(
-            observation_space,
-            check_action_space(action_space),
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            normalize_images,
-        )
+    def _fit_to_head(self) -> None:
         # Drop the final nn.Tanh that create_mlp(squash_output=True) appended: the head replaces it.
         self.mu = nn.Sequential(*list(self.mu)[:-1])
-        self.num_actuators = get_action_dim(self.action_space)
-        self.head_options = head_options
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(head_options=self.head_options)
-        return data
 
 
 class ParamTanhActor(_HeadActor):
     """TD3/DDPG actor whose action is ``tanh(k * x - k * x0)`` with learned ``k`` and ``x0`` per actuator.
 
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param net_arch: Hidden layer sizes of the trunk
-    :param features_extractor: Network to extract features
-    :param features_dim: Number of features
-    :param activation_fn: Activation function of the hidden layers
-    :param normalize_images: Whether to divide images by 255
-    :param head_options: The head's options (a parameterised :class:`~sb3_paramact.heads.options.HeadOptions`)
+    The arguments are SB3's TD3 ``Actor``'s, and a parameterised ``head_options``.
     """
 
     head: ParamTanh
     parameterised = True
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            normalize_images,
-            head_options=head_options,
-        )
-        hidden_dim = net_arch[-1] if len(net_arch) > 0 else features_dim
-        self.head = ParamTanh.from_options(self.num_actuators, hidden_dim, head_options)
 
     def _pre_action_and_branch_input(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         if self.branch_from == "pre_action":
@@ -128,238 +62,45 @@ class ClassicTanhActor(_HeadActor):
 
     It has exactly as many parameters as a :class:`ParamTanhActor` with ``branch_from="pre_action"``.
     The arguments are :class:`ParamTanhActor`'s, with a classic ``head_options``.
+
+    The arguments are SB3's TD3 ``Actor``'s, and a classic ``head_options``.
     """
 
     head: ClassicTanh
     parameterised = False
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: nn.Module,
-        features_dim: int,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        normalize_images: bool = True,
-        *,
-        head_options: HeadOptions,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            net_arch,
-            features_extractor,
-            features_dim,
-            activation_fn,
-            normalize_images,
-            head_options=head_options,
-        )
-        self.head = ClassicTanh(self.num_actuators, weight_norm=head_options.weight_norm)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         features = self.extract_features(obs, self.features_extractor)
         return self.head(self.mu(features))
 
 
-class _HeadPolicy(HeadPolicyMixin, TD3Policy):
-    """``TD3Policy`` whose actor (and target) is ``actor_class``, built from the policy's ``head_options``."""
-
-    actor: _HeadActor
-    actor_target: _HeadActor
-
-    def _init_td3(
-        self,
-        options: HeadOptions,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None,
-        activation_fn: type[nn.Module],
-        features_extractor_class: type[BaseFeaturesExtractor] | None,
-        features_extractor_kwargs: dict[str, Any] | None,
-        normalize_images: bool,
-        optimizer_class: type[th.optim.Optimizer],
-        optimizer_kwargs: dict[str, Any] | None,
-        n_critics: int,
-        share_features_extractor: bool,
-    ) -> None:
-        TD3Policy.__init__(
-            self,
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            self._take_head_options(options, observation_space, action_space, features_extractor_class),
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-            n_critics,
-            share_features_extractor,
-        )
-
-
-class ParamTanhPolicy(_HeadPolicy):
+class ParamTanhPolicy(ParamHeadPolicy, TD3Policy):
     """TD3/DDPG policy whose actor ends in the parameterised activation ``tanh(k * x - k * x0)``.
 
     Use it as ``TD3("ParamTanhPolicy", env)`` or ``DDPG("ParamTanhPolicy", env)`` after
-    ``import sb3_paramact``. The head options below go into ``policy_kwargs`` and are saved with the model.
-
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
-    :param activation_fn: Activation function of the hidden layers
-    :param features_extractor_class: Features extractor to use (default: ``default_features_extractor_class``)
-    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
-    :param normalize_images: Whether to divide images by 255
-    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
-    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, for the optimizer
-    :param n_critics: Number of critic networks to create
-    :param share_features_extractor: Whether to share the features extractor between actor and critic
-    :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``; the paper's limits by default
-    :param k_init: Slope at initialisation, where the head equals ``tanh(k_init * x)``
-    :param branch_from: ``"pre_action"`` (the paper's equations) or ``"features"`` (last hidden layer)
-    :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
-    :param weight_norm: Weight-normalise the two branch layers
+    ``import sb3_paramact``. The head options go into ``policy_kwargs`` and are saved with the model; the
+    arguments are :class:`~sb3_paramact.heads.policy.ParamHeadPolicy`'s (``TD3Policy``'s among ``kwargs``).
     """
 
     actor_class = ParamTanhActor
     actor: ParamTanhActor
     actor_target: ParamTanhActor
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        n_critics: int = 2,
-        share_features_extractor: bool = False,
-        k_range: tuple[float, float] = DEFAULT_K_RANGE,
-        k_init: float = 1.0,
-        branch_from: str = "pre_action",
-        squash: Squash = "tanh",
-        weight_norm: bool = False,
-    ) -> None:
-        self._init_td3(
-            HeadOptions(
-                parameterised=True,
-                weight_norm=weight_norm,
-                k_range=k_range,
-                k_init=k_init,
-                branch_from=branch_from,
-                squash=squash,
-            ),
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-            n_critics,
-            share_features_extractor,
-        )
 
-
-class ClassicTanhPolicy(_HeadPolicy):
+class ClassicTanhPolicy(ClassicHeadPolicy, TD3Policy):
     """TD3/DDPG policy with the paper's baseline actor head ``x -> FC -> tanh -> FC -> tanh``.
 
-    Same parameter count as :class:`ParamTanhPolicy` with ``branch_from="pre_action"``.
-
-    :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
-    :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
-    :param activation_fn: Activation function of the hidden layers
-    :param features_extractor_class: Features extractor to use (default: ``default_features_extractor_class``)
-    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
-    :param normalize_images: Whether to divide images by 255
-    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default
-    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, for the optimizer
-    :param n_critics: Number of critic networks to create
-    :param share_features_extractor: Whether to share the features extractor between actor and critic
-    :param weight_norm: Weight-normalise the two head layers
+    Same parameter count as :class:`ParamTanhPolicy` with ``branch_from="pre_action"``; the arguments are
+    :class:`~sb3_paramact.heads.policy.ClassicHeadPolicy`'s.
     """
 
     actor_class = ClassicTanhActor
     actor: ClassicTanhActor
     actor_target: ClassicTanhActor
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        n_critics: int = 2,
-        share_features_extractor: bool = False,
-        weight_norm: bool = False,
-    ) -> None:
-        self._init_td3(
-            HeadOptions.classic(weight_norm),
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-            n_critics,
-            share_features_extractor,
-        )
 
-
-class CnnParamTanhPolicy(ParamTanhPolicy):
-    """:class:`ParamTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
-
-    default_features_extractor_class = NatureCNN
-
-
-class MultiInputParamTanhPolicy(ParamTanhPolicy):
-    """:class:`ParamTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
-
-    default_features_extractor_class = CombinedExtractor
-
-
-class CnnClassicTanhPolicy(ClassicTanhPolicy):
-    """:class:`ClassicTanhPolicy` for image observations (``NatureCNN`` features extractor by default)."""
-
-    default_features_extractor_class = NatureCNN
-
-
-class MultiInputClassicTanhPolicy(ClassicTanhPolicy):
-    """:class:`ClassicTanhPolicy` for ``Dict`` observations (``CombinedExtractor`` by default)."""
-
-    default_features_extractor_class = CombinedExtractor
-
-
-POLICY_ALIASES: dict[str, type[TD3Policy]] = {
-    "ParamTanhPolicy": ParamTanhPolicy,
-    "CnnParamTanhPolicy": CnnParamTanhPolicy,
-    "MultiInputParamTanhPolicy": MultiInputParamTanhPolicy,
-    "ClassicTanhPolicy": ClassicTanhPolicy,
-    "CnnClassicTanhPolicy": CnnClassicTanhPolicy,
-    "MultiInputClassicTanhPolicy": MultiInputClassicTanhPolicy,
-}
+POLICY_ALIASES: dict[str, type[TD3Policy]] = observation_forms(ParamTanhPolicy, ClassicTanhPolicy)
+CnnParamTanhPolicy = POLICY_ALIASES["CnnParamTanhPolicy"]
+MultiInputParamTanhPolicy = POLICY_ALIASES["MultiInputParamTanhPolicy"]
+CnnClassicTanhPolicy = POLICY_ALIASES["CnnClassicTanhPolicy"]
+MultiInputClassicTanhPolicy = POLICY_ALIASES["MultiInputClassicTanhPolicy"]
