@@ -8,10 +8,10 @@ The "plain" variants are the same policies with the heads of ``tests.oracle`` (s
 ``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
 "Floor" is the least any learned head can cost: a ``ParamTanhPolicy`` whose head is ``tanh(scale * x)``,
 one parameter tensor of ``n`` numbers and one extra op (Adam and the soft update still loop over the
-tensor). ``--baseline-layers FILE`` adds the heads of another version of ``sb3_paramact/layers.py`` (for
-example ``git show REV:sb3_paramact/layers.py > old.py``) as "ParamTanh base" and "Classic base", to show
-a change before and after in one run: ``git show 633e957:sb3_paramact/layers.py`` is the packed layout 1
-that the ``nn.Linear`` layout 2 replaced. ``--foreach`` gives every variant, MlpPolicy included, the
+tensor). ``--baseline-layers FILE`` adds the heads of another version of ``sb3_paramact/heads/layers.py``
+(``sb3_paramact/layers.py`` before the layout by concern; for example ``git show REV:sb3_paramact/layers.py >
+old.py``) as "ParamTanh base" and "Classic base", to show a change before and after in one run:
+``git show 633e957:sb3_paramact/layers.py`` is the packed layout 1 that the ``nn.Linear`` layout 2 replaced. ``--foreach`` gives every variant, MlpPolicy included, the
 multi-tensor Adam (``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU is the per-tensor loop).
 
 For each algorithm x environment x network cell, every variant is a model with the same seed whose
@@ -38,20 +38,25 @@ import os
 import platform
 import resource
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch as th
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_paramact.td3.policies import ClassicTanhPolicy, ParamTanhPolicy, _HeadPolicy
+from sb3_paramact.heads.policy import HeadPolicyMixin
+from sb3_paramact.td3.policies import ClassicTanhPolicy, ParamTanhPolicy
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the tests' plain heads
 from tests.oracle import PlainClassicTanh, PlainParamTanh
 
 
-def with_head(policy_class: type[_HeadPolicy], make_head: Callable[[Any], th.nn.Module], name: str) -> type:
+def with_head(policy_class: type[HeadPolicyMixin], make_head: Callable[[Any], th.nn.Module], name: str) -> type:
     """``policy_class`` whose actor (and target) swaps its head for ``make_head(actor)`` once built."""
     base_actor = policy_class.actor_class
 
