@@ -12,7 +12,8 @@ tensor). ``--baseline-layers FILE`` adds the heads of another version of ``sb3_p
 (``sb3_paramact/layers.py`` before the layout by concern; for example ``git show REV:sb3_paramact/layers.py >
 old.py``) as "ParamTanh base" and "Classic base", to show a change before and after in one run:
 ``git show 633e957:sb3_paramact/layers.py`` is the packed layout 1 that the ``nn.Linear`` layout 2 replaced.
-``--foreach`` gives every variant, MlpPolicy included, the multi-tensor Adam (``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU is the per-tensor loop).
+``--foreach`` gives every variant, MlpPolicy included, the multi-tensor Adam
+(``optimizer_kwargs=dict(foreach=True)``; SB3's default on CPU is the per-tensor loop).
 
 For each algorithm x environment x network cell, every variant is a model with the same seed whose
 replay buffer is first filled by ``learn(fill)`` (random actions, no training); then each repeat times
