@@ -90,11 +90,8 @@ class ParamActivationCallback(BaseCallback):
     value). Models whose actor has no parameterised head (``ClassicTanhPolicy``, ``MlpPolicy``) get the
     smoothness tags only, with one warning.
 
-    Cost with the defaults, measured by ``python benchmarks/callback_overhead.py --repeats 2`` (DDPG
-    ``ParamTanhPolicy``, Pendulum-v1, ``net_arch=[64, 64]``, 10000 steps per run, one torch thread, on a
-    2-core machine shared with other jobs, load average 4 to 6): 0.41 % of the ``learn()`` time is spent
-    in the callback (0.77 % with ``figure_freq=5000``). End to end, the machine's load swamped it: the
-    throughput ratio with/without was at least 0.99 in every one of 6 interleaved pairs.
+    Its cost is under 1 % of the ``learn()`` time with the defaults: ``benchmarks/callback_overhead.py``
+    measures it, and ``docs/tensorboard.md`` gives the figures.
 
     :param log_freq: Environment steps between two records of the ``k``/``x0`` statistics
     :param figure_freq: Environment steps between two smoothness episodes (and curve figures)
