@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any
 
@@ -43,8 +44,10 @@ def test_a_set_value_is_validated_once_from_the_grid_to_the_trained_model(
     (spec,) = build_grid(preset, (variant,), overrides)
     assert len(calls) == 1  # the variant's entry, where it is loaded; checking it is buildable reads it as it is
     assert isinstance(spec.settings, Settings) and spec.settings["learning_rate"] == 0.002
+    checked, run_id = copy.deepcopy(dict(spec.settings)), spec.run_id
     output = execute_task(CompareTask(spec), StepReporter(None, spec.run_id))
     assert len(calls) == 1, calls  # the worker built and trained the model from the validated object
+    assert dict(spec.settings) == checked and spec.run_id == run_id  # taken as it is, and left as it was
     assert output.record is not None and output.record["config"]["settings"]["learning_rate"] == 0.002
 
 

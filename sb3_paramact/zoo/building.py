@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import inspect
 from typing import Any
 
@@ -81,7 +82,8 @@ def build_model(
     if isinstance(env, str):
         env = gym.make(env, **(settings.get("env_kwargs") or {}))
     action_noise = make_action_noise(settings.get("noise_type"), settings.get("noise_std"), env.action_space)
-    kwargs = {key: value for key, value in settings.items() if key not in ZOO_ONLY_KEYS | NOISE_KEYS}
+    # A copy: SB3 keeps (and may change) what it is given, policy_kwargs included; the settings stay as checked.
+    kwargs = copy.deepcopy({key: value for key, value in settings.items() if key not in ZOO_ONLY_KEYS | NOISE_KEYS})
     policy = kwargs.pop("policy")
     if isinstance(policy, str) and "." in policy:
         policy = _policy_class(algo, policy)
@@ -124,7 +126,7 @@ def build_callbacks(settings: dict[str, Any]) -> list[BaseCallback]:
         callback_class = _import_dotted(name, "callback")
         if not issubclass(callback_class, BaseCallback):
             raise TypeError(f"callback {name!r} is not a stable_baselines3 BaseCallback")
-        callbacks.append(callback_class(**(kwargs or {})))
+        callbacks.append(callback_class(**copy.deepcopy(kwargs or {})))
     return callbacks
 
 
