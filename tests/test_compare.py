@@ -330,7 +330,7 @@ def test_the_field_s_variants_run_beside_the_paper_s_pair(tmp_path: Path) -> Non
     assert records["param-caps"]["config"]["settings"]["caps_temporal_weight"] > 0
     assert records["mlp"]["policy_class"] == "TD3Policy"
     callbacks = records["param-lockstep"]["config"]["settings"]["callback"]
-    assert {"sb3_paramact.heads.schedule.LockUnlockSchedule": {"trunk_steps": 20, "head_steps": 20}} in callbacks
+    assert {"sb3_paramact.schedule.LockUnlockSchedule": {"trunk_steps": 20, "head_steps": 20}} in callbacks
     model = tmp_path / "runs" / records["param-caps"]["run_id"] / "best_model.zip"
     from sb3_paramact.caps import CAPSDDPG
 

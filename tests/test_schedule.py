@@ -178,7 +178,7 @@ Pendulum-v1:
   buffer_size: 1000
   batch_size: 32
   callback:
-    - sb3_paramact.heads.schedule.LockUnlockSchedule:
+    - sb3_paramact.schedule.LockUnlockSchedule:
         trunk_steps: 100
         head_steps: 100
         verbose: 1
