@@ -37,9 +37,7 @@ def compare_grid(*options: str) -> list[RunSpec]:
 
 
 def adapt_config(*options: str) -> dict[str, Any]:
-    args = adapt_parser().parse_args([*ADAPT, *options])
-    args.overrides = [*args.overrides, *args.hyperparams]
-    return resolve_config(args)
+    return resolve_config(adapt_parser().parse_args([*ADAPT, *options]))
 
 
 def _no_training(*args: Any, **kwargs: Any) -> Any:

@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             settings = load_hyperparams(args.algos[0], args.env, args.variant or "param")
         except ValueError as error:
             parser.error(str(error))
-        print(yaml.safe_dump({args.env: settings}, sort_keys=False), end="")
+        print(yaml.safe_dump({args.env: dict(settings)}, sort_keys=False), end="")
         return 0
     if args.list:
         for algo in args.algos or KNOWN_ALGOS:
