@@ -1,7 +1,7 @@
 """Gradient steps per second of MlpPolicy, ClassicTanhPolicy and ParamTanhPolicy, side by side.
 
-Rows for DDPG, TD3, SAC and TQC (TQC with sb3-contrib installed). SAC and TQC have the stochastic heads
-(``sb3_paramact.sac.policies``) and only the Mlp, Mlp A/A, Classic and ParamTanh variants (the plain, floor
+Rows for DDPG, TD3, SAC, TQC and CrossQ (TQC and CrossQ with sb3-contrib installed). SAC, TQC and CrossQ have
+the stochastic heads (``sb3_paramact.heads.stochastic``) and only the Mlp, Mlp A/A, Classic and ParamTanh variants (the plain, floor
 and baseline variants are deterministic heads; their cells read n/a).
 
 The "plain" variants are the same policies with the heads of ``tests.oracle`` (separate
@@ -115,9 +115,10 @@ def baseline_policies(path: str) -> dict[str, type]:
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
 if importlib.util.find_spec("sb3_contrib") is not None:
-    from sb3_contrib import TQC
+    from sb3_contrib import TQC, CrossQ
 
     ALGOS["tqc"] = TQC
+    ALGOS["crossq"] = CrossQ
 #: The variants every algorithm has (the policy names are registered on each); the others are TD3/DDPG heads.
 COMMON_VARIANTS = ("Mlp", "Mlp A/A", "Classic", "ParamTanh")
 VARIANTS: dict[str, Any] = {

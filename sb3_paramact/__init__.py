@@ -1,15 +1,17 @@
-"""Parameterised activation for DDPG/TD3 actors (Hossny et al.) as Stable-Baselines3 policies, and for SAC/TQC.
+"""Parameterised activation for DDPG/TD3 actors (Hossny et al.) as Stable-Baselines3 policies; SAC/TQC/CrossQ too.
 
 Importing the package registers the policy names on ``TD3``, ``DDPG`` and ``SAC`` (and so on the CAPS
-algorithms, which share their aliases), and on sb3-contrib's ``TQC`` when sb3-contrib is installed (its
-policies are in :mod:`sb3_paramact.tqc.policies`). ``CAPSTQC`` is imported on first use, as it needs
-sb3-contrib (the ``contrib`` extra). The module paths of releases 0.1.0 and 0.2.0 (``sb3_paramact.policies``,
-...), which saved model files name, stay importable (:mod:`sb3_paramact._moved`).
+algorithms, which share their aliases), and on sb3-contrib's ``TQC`` and ``CrossQ`` when sb3-contrib is
+installed (their policies are in :mod:`sb3_paramact.tqc.policies` and :mod:`sb3_paramact.crossq.policies`).
+``CAPSTQC`` is imported on first use, as it needs sb3-contrib (the ``contrib`` extra). The module paths of
+releases 0.1.0 and 0.2.0 (``sb3_paramact.policies``, ...), which saved model files name, stay importable
+(:mod:`sb3_paramact._moved`).
 
 The package by concern: ``heads`` (the layers, their options, freezing, the lock/unlock schedule), ``td3``,
-``sac``, ``tqc`` (each family's policies), ``caps``, ``common`` (callback, evaluation, safe loading, actuator
-wrappers), ``export``, ``zoo`` (registry, rl-zoo3), ``experiments`` (``compare``, ``adapt``, statistics);
-``algorithms`` is the one table of algorithm names, ``cli`` the ``sb3-paramact`` command.
+``sac``, ``tqc``, ``crossq`` (each family's policies), ``caps``, ``common`` (callback, evaluation, safe
+loading, actuator wrappers), ``export``, ``zoo`` (registry, rl-zoo3), ``experiments`` (``compare``,
+``adapt``, statistics); ``algorithms`` is the one table of algorithm names, ``cli`` the ``sb3-paramact``
+command.
 """
 
 from typing import Any

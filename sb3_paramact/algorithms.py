@@ -43,7 +43,7 @@ class Algorithm:
         return getattr(importlib.import_module(module), name)  # type: ignore[no-any-return]
 
     def head_policies(self) -> dict[str, type[BasePolicy]]:
-        """The six head policy names -> classes of a base algorithm. :raises ImportError: without its extra"""
+        """The head policy names -> classes (six; CrossQ's four). :raises ImportError: without its extra"""
         if self.policies is None:
             raise ValueError(f"{self.name} has the policies of the algorithm it extends")
         module, name = self.policies.split(":")
@@ -57,6 +57,9 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm("td3", "stable_baselines3:TD3", "sb3_paramact.td3.policies:POLICY_ALIASES"),
         Algorithm("sac", "stable_baselines3:SAC", "sb3_paramact.sac.policies:SAC_POLICY_ALIASES"),
         Algorithm("tqc", "sb3_contrib:TQC", "sb3_paramact.tqc.policies:TQC_POLICY_ALIASES", extra="contrib"),
+        Algorithm(
+            "crossq", "sb3_contrib:CrossQ", "sb3_paramact.crossq.policies:CROSSQ_POLICY_ALIASES", extra="contrib"
+        ),
         Algorithm("caps_ddpg", "sb3_paramact.caps.td3:CAPSDDPG"),
         Algorithm("caps_td3", "sb3_paramact.caps.td3:CAPSTD3"),
         Algorithm("caps_sac", "sb3_paramact.caps.sac:CAPSSAC"),
@@ -82,7 +85,7 @@ def algorithm_classes(names: tuple[str, ...] | None = None) -> dict[str, type[An
 
 
 def algorithm_aliases() -> dict[type[BaseAlgorithm], dict[str, type[BasePolicy]]]:
-    """Each base algorithm class -> its six head policy names (TQC only with sb3-contrib)."""
+    """Each base algorithm class -> its head policy names (TQC and CrossQ only with sb3-contrib)."""
     table: dict[type[BaseAlgorithm], dict[str, type[BasePolicy]]] = {}
     for name in BASE_ALGORITHMS:
         try:
@@ -94,13 +97,13 @@ def algorithm_aliases() -> dict[type[BaseAlgorithm], dict[str, type[BasePolicy]]
 
 
 def register_policies(algorithms: tuple[type[BaseAlgorithm], ...] | None = None) -> None:
-    """Add the six policy names to each algorithm's ``policy_aliases``; calling it again changes nothing.
+    """Add the head policy names to each algorithm's ``policy_aliases``; calling it again changes nothing.
 
     ``DDPG`` shares ``TD3``'s alias dict today; each distinct dict is updated, so this keeps working if
     SB3 gives ``DDPG`` its own. A subclass of a supported algorithm gets that algorithm's policies.
 
     :param algorithms: Algorithms whose ``policy_aliases`` receive the names; None: every supported one
-    :raises TypeError: for an algorithm that is none of TD3, DDPG, SAC, TQC (or a subclass)
+    :raises TypeError: for an algorithm that is none of TD3, DDPG, SAC, TQC, CrossQ (or a subclass)
     """
     table = algorithm_aliases()
     for algorithm in tuple(table) if algorithms is None else algorithms:
@@ -124,5 +127,6 @@ def policy_variant(policy: object) -> str:
             if isinstance(policy, aliases[name]):
                 return variant
     raise ValueError(
-        f"the policy {type(policy).__name__} is neither a ParamTanhPolicy nor a ClassicTanhPolicy (TD3, DDPG, SAC, TQC)"
+        f"the policy {type(policy).__name__} is neither a ParamTanhPolicy nor a ClassicTanhPolicy "
+        "(TD3, DDPG, SAC, TQC, CrossQ)"
     )

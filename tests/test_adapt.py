@@ -205,13 +205,14 @@ def test_a_given_model_must_match_algo_and_env(
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
-def test_sac_adapts_with_its_stochastic_head(tmp_path: Path) -> None:
+@pytest.mark.parametrize("algo", ["sac", "crossq"])
+def test_stochastic_heads_adapt(tmp_path: Path, algo: str) -> None:
     result = run_cli(
-        "--preset", "quick", "--algo", "sac", "--variants", "param", "--gain", "0.5", "--out", str(tmp_path)
+        "--preset", "quick", "--algo", algo, "--variants", "param", "--gain", "0.5", "--out", str(tmp_path)
     )
     assert result.returncode == 0, result.stderr
     head = json.loads((tmp_path / "records" / "param__seed1__head_only.json").read_text())
-    assert head["trunk_unchanged"] is True and head["algo"] == "sac"
+    assert head["trunk_unchanged"] is True and head["algo"] == algo
     assert head["trainable_parameters"]["actor_trainable"] == 4
 
 

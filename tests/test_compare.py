@@ -377,12 +377,12 @@ def test_until_decided_grows_the_claim_s_pair_a_round_at_a_time_and_resumes(
     assert (tmp_path / "report.md").read_text().splitlines()[12:] == report.splitlines()[12:]
 
 
-@pytest.mark.parametrize("algo", ["sac", "tqc"])
+@pytest.mark.parametrize("algo", ["sac", "tqc", "crossq"])
 def test_stochastic_algorithms_run_their_parameterised_and_classic_forms(algo: str, tmp_path: Path) -> None:
     argv = [*TINY, "--algo", algo, "--seeds", "1", "--n-timesteps", "200", "--variants", "param", "classic", "mlp"]
     assert main([*argv, "--workers", "1", "--out", str(tmp_path)]) == 0
     records = {r["config"]["variant"]: r for r in map(json.loads, (tmp_path / "runs.jsonl").read_text().splitlines())}
-    assert records["param"]["policy_class"].startswith("ParamTanh") and algo.upper() in records["param"]["policy_class"]
+    assert records["param"]["policy_class"].startswith("ParamTanh") and algo in records["param"]["policy_class"].lower()
     assert records["classic"]["policy_class"].startswith("ClassicTanh")
     assert {r["config"]["algo"] for r in records.values()} == {algo}
     with np.load(tmp_path / "runs" / records["param"]["run_id"] / "trace.npz") as trace:

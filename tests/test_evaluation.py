@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -79,3 +81,22 @@ def test_bad_arguments(model: DDPG) -> None:
     with pytest.raises(ValueError, match="n_envs must be a positive integer"):
         evaluate_episodes(model, "Pendulum-v1", [0], n_envs=0)
     assert evaluate_episodes(model, "Pendulum-v1", []) == []
+
+
+@pytest.mark.parametrize("policy", ["ParamTanhPolicy", "MlpPolicy"])
+def test_right_after_a_training_step_that_kept_the_actor_graph(policy: str) -> None:
+    """CrossQ's last call of a training step is the actor loss's sample, whose graph its distribution keeps."""
+    from sb3_contrib import CrossQ
+
+    model = CrossQ(policy, "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), learning_starts=20, batch_size=16,
+                   policy_delay=1, seed=0)  # fmt: skip
+    model.learn(40)
+    with pytest.raises(RuntimeError, match="graph leaves"):  # what a plain deep copy of the policy meets
+        copy.deepcopy(model.policy)
+    [result] = evaluate_episodes(model, "Pendulum-v1", [3], max_steps=20)
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=3)
+    for expected in result.actions:
+        action, _ = model.predict(obs, deterministic=True)
+        np.testing.assert_allclose(action, expected, atol=1e-5)
+        obs, *_ = env.step(action)

@@ -1,7 +1,7 @@
 """Export to ONNX and TorchScript: the exported actor equals ``model.predict(obs, deterministic=True)``.
 
 Every policy form (Mlp, Cnn, MultiInput x ParamTanh, Classic x TD3, DDPG; SB3's TD3 and SAC, sb3-contrib's
-TQC) on asymmetric action bounds, after a few gradient steps, on random and on real
+TQC, CrossQ) on asymmetric action bounds, after a few gradient steps, on random and on real
 observations, at batch 1 and batch N; the files load in a fresh process with torch or onnxruntime alone.
 """
 
@@ -43,11 +43,11 @@ from sb3_paramact.export import (
 from tests.envs import BoundsEnv
 
 try:
-    from sb3_contrib import TQC
+    from sb3_contrib import TQC, CrossQ
 
     from sb3_paramact.caps.tqc import CAPSTQC
-except ImportError:  # the `contrib` (or `zoo`) extra brings it; without it the TQC forms are left out
-    TQC = CAPSTQC = None
+except ImportError:  # the `contrib` (or `zoo`) extra brings it; without it the TQC and CrossQ forms are left out
+    TQC = CAPSTQC = CrossQ = None
 
 LOW, HIGH = [-2.0, 0.0], [1.0, 5.0]
 ATOL = 1e-5
@@ -130,6 +130,18 @@ MODEL_LIST: list[Form] = [
     Form(DDPG, "ClassicTanhPolicy", kwargs=dict(weight_norm=True)),
     *(Form(algo, "ParamTanhPolicy", kwargs=HEAD_OPTIONS, algo_kwargs=SDE) for algo in STOCHASTIC),
     *(Form(algo, "ClassicTanhPolicy", kwargs=dict(weight_norm=True), algo_kwargs=SDE) for algo in STOCHASTIC),
+    # CrossQ (Batch Renorm in the trunk: the export uses its running statistics, as predict does): no Dict forms
+    *(
+        form
+        for form in (
+            *(Form(CrossQ, f"{prefix}{head}Policy", obs) for head in HEADS for prefix, obs in OBS_FORMS[:2]),
+            *(Form(CrossQ, f"{head}Policy", algo_kwargs=SDE) for head in HEADS),
+            Form(CrossQ, "ParamTanhPolicy", kwargs=HEAD_OPTIONS),
+            Form(CrossQ, "MlpPolicy"),
+            Form(CrossQ, "MlpPolicy", algo_kwargs=SDE),
+        )
+        if CrossQ is not None
+    ),
     Form(TD3, "MlpPolicy"),
     Form(SAC, "MlpPolicy"),
     Form(SAC, "CnnPolicy", "cnn"),
@@ -269,9 +281,10 @@ def test_exported_equals_predict(exported: Exported, runner: Any, which: str, ba
     actions = runner(exported.onnx if runner is run_onnx else exported.torchscript, obs)
     assert actions.shape == (batch, 2) and actions.dtype == np.float32
     np.testing.assert_allclose(actions, expected, rtol=0, atol=ATOL)
-    # Within the asymmetric bounds, and not a constant map.
+    # Within the asymmetric bounds, and not a constant map (on the random observations, which span the space:
+    # the frames a barely trained model sees can be so alike that its actions differ by less than 1e-3).
     assert np.all(actions >= np.array(LOW, np.float32)) and np.all(actions <= np.array(HIGH, np.float32))
-    if batch > 1:
+    if batch > 1 and which == "random":
         assert np.ptp(actions, axis=0).max() > 1e-3
 
 

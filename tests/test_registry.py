@@ -48,6 +48,7 @@ def test_files_are_packaged_together() -> None:
     assert sorted(p.name for p in folder.glob("*.yml")) == [
         "caps_ddpg.yml",
         "caps_td3.yml",
+        "crossq.yml",
         "ddpg.yml",
         "sac.yml",
         "td3.yml",
@@ -136,7 +137,7 @@ def test_overrides_replace_values_as_zoo_params_do() -> None:
     [
         (
             ("ppo", "Pendulum-v1"),
-            r"algo must be one of \('ddpg', 'td3', 'sac', 'tqc', 'caps_ddpg', 'caps_td3'\), got 'ppo'",
+            r"algo must be one of \('ddpg', 'td3', 'sac', 'tqc', 'crossq', 'caps_ddpg', 'caps_td3'\), got 'ppo'",
         ),
         (("ddpg", "Pendulum-v0"), r"env_id must be one of \['Pendulum-v1', 'LunarLanderContinuous-v3', 'Bipedal"),
         (("ddpg", "Pendulum-v1", "sigmoid"), r"variant must be one of \['classic', 'param'\], got 'sigmoid'"),

@@ -1,4 +1,4 @@
-"""SAC and TQC with the stochastic ParamTanh and ClassicTanh actors: identity at init, density, training, saving."""
+"""SAC, TQC and CrossQ with the stochastic ParamTanh and ClassicTanh actors: identity at init, density, training."""
 
 from __future__ import annotations
 
@@ -13,24 +13,31 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from sb3_contrib import TQC
+from sb3_contrib import TQC, CrossQ
+from sb3_contrib.crossq.policies import Actor as CrossQActor
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.envs import FakeImageEnv, SimpleMultiObsEnv
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.torch_layers import CombinedExtractor
+from stable_baselines3.sac.policies import Actor as SACActor
 from stable_baselines3.sac.policies import SACPolicy
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact.algorithms import policy_variant
 from sb3_paramact.common.callbacks import ParamActivationCallback
+from sb3_paramact.crossq.policies import CROSSQ_POLICY_ALIASES
 from sb3_paramact.heads.freezing import freeze_trunk, is_trunk_frozen, trainable_parameter_counts, unfreeze
 from sb3_paramact.heads.policy import has_param_head
-from sb3_paramact.sac.policies import SAC_POLICY_ALIASES, StochasticClassicTanhActor, StochasticParamTanhActor
+from sb3_paramact.heads.stochastic import StochasticClassicHead, StochasticParamHead
+from sb3_paramact.sac.policies import SAC_POLICY_ALIASES
 from sb3_paramact.tqc.policies import TQC_POLICY_ALIASES
 from sb3_paramact.zoo.building import build_model
 from sb3_paramact.zoo.registry import load_hyperparams
 
-ALGOS: list[type[OffPolicyAlgorithm]] = [SAC, TQC]
-ALIASES = {SAC: SAC_POLICY_ALIASES, TQC: TQC_POLICY_ALIASES}
+ALGOS: list[type[OffPolicyAlgorithm]] = [SAC, TQC, CrossQ]
+ALIASES = {SAC: SAC_POLICY_ALIASES, TQC: TQC_POLICY_ALIASES, CrossQ: CROSSQ_POLICY_ALIASES}
+#: The SB3 actor each family's head actors extend (TQC's actor is the same network as SAC's: the package uses SAC's).
+FAMILY_ACTOR = {SAC: SACActor, TQC: SACActor, CrossQ: CrossQActor}
 TINY: dict[str, Any] = dict(learning_starts=64, batch_size=16, buffer_size=1_000, seed=0)
 OBS = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -3.0], [-0.7, 0.7, 8.0]], np.float32)
 
@@ -97,7 +104,8 @@ def test_at_init_the_actor_is_sb3s(algo: type[OffPolicyAlgorithm], use_sde: bool
     # Ours is exact; SB3's uses log(1 - a^2 + 1e-6): the difference is exactly that epsilon's, per actuator.
     assert u is not None and our_u is not None and th.equal(our_u, u)
     exact = th.log(1 - th.tanh(u.double()) ** 2)
-    epsilon_gap = (th.log(th.tanh(u.double()).pow(2).neg().add(1 + 1e-6)) - exact).sum(dim=1)
+    sb3_term = th.log(1 - expected**2 + 1e-6)  # SB3's correction, on its float32 actions as SB3 computes it
+    epsilon_gap = (sb3_term.double() - exact).sum(dim=1)
     th.testing.assert_close((log_prob - expected_log_prob).double(), epsilon_gap, rtol=1e-3, atol=2e-4)
 
 
@@ -153,7 +161,9 @@ def test_gradients_reach_mu_sigma_k_and_x0(algo: type[OffPolicyAlgorithm], branc
     (actions.sum() + log_prob.sum()).backward()  # the two terms of SAC's actor loss
     named = dict(actor.named_parameters())
     sigma = "log_std" if use_sde else "log_std.weight"
-    for name in ("latent_pi.0.weight", "mu.0.weight" if use_sde else "mu.weight", sigma):
+    # the first linear layer of the trunk (CrossQ's trunk starts with a normalisation layer)
+    first_layer = next(n for n, m in actor.latent_pi.named_modules() if isinstance(m, th.nn.Linear))
+    for name in (f"latent_pi.{first_layer}.weight", "mu.0.weight" if use_sde else "mu.weight", sigma):
         grad = named[name].grad
         assert grad is not None and grad.abs().sum() > 0, name
     grad = actor.head.branches.weight.grad
@@ -207,11 +217,15 @@ def test_gsde_log_prob_is_the_density_of_the_samples(squash: str) -> None:
 @pytest.mark.parametrize("policy", sorted(SAC_POLICY_ALIASES))
 def test_learn_each_policy(algo: type[OffPolicyAlgorithm], policy: str) -> None:
     env = env_for(policy)
+    if policy not in ALIASES[algo]:  # CrossQ's MultiInput forms: none (see test_crossq_refuses_dict_observations)
+        with pytest.raises(ValueError, match=f"Policy {policy} unknown"):
+            algo(policy, env)
+        return
     model = algo(policy, env, policy_kwargs=dict(net_arch=[8]), **TINY)
     head = [p.detach().clone() for p in model.actor.head.parameters()]
     model.learn(200)
-    expected = StochasticParamTanhActor if "Param" in policy else StochasticClassicTanhActor
-    assert isinstance(model.actor, expected)
+    expected = StochasticParamHead if "Param" in policy else StochasticClassicHead
+    assert isinstance(model.actor, expected) and isinstance(model.actor, FAMILY_ACTOR[algo])
     assert type(model.policy) is ALIASES[algo][policy]
     assert any(not th.equal(a, b) for a, b in zip(head, model.actor.head.parameters()))  # the head learned
     assert model.ent_coef_optimizer is not None  # 'auto': the temperature learned on the exact log-prob
@@ -375,6 +389,43 @@ def test_registry_entries(algo: str) -> None:
     model.learn(80)
 
 
+def test_crossq_frozen_trunk_keeps_its_normalisation_statistics() -> None:
+    """CrossQ trains its actor's Batch Renorm layers in training mode: a frozen trunk must not move them."""
+    model = CrossQ("ParamTanhPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), policy_delay=1, **TINY)
+    model.learn(100)
+
+    def trunk_state() -> dict[str, th.Tensor]:
+        return {k: v.clone() for k, v in model.actor.state_dict().items() if not k.startswith("head.")}
+
+    assert any(k.endswith("ra_mean") for k in trunk_state())
+    before = trunk_state()
+    model.learn(50, reset_num_timesteps=False)  # trainable: the running statistics move
+    moved = trunk_state()
+    assert not th.equal(moved["latent_pi.0.ra_mean"], before["latent_pi.0.ra_mean"])
+    freeze_trunk(model)
+    head = [p.detach().clone() for p in model.actor.head.parameters()]
+    model.learn(100, reset_num_timesteps=False)
+    for key, value in trunk_state().items():
+        assert th.equal(value, moved[key]), key  # weights, running statistics and the step counter
+    assert any(not th.equal(a, b) for a, b in zip(head, model.actor.head.parameters()))
+    unfreeze(model)
+    model.learn(50, reset_num_timesteps=False)
+    assert not th.equal(trunk_state()["latent_pi.0.ra_mean"], moved["latent_pi.0.ra_mean"])
+
+
+def test_crossq_registry_entries() -> None:
+    settings = load_hyperparams("crossq", "Pendulum-v1", "param")
+    # rl-zoo3's own crossq.yml Pendulum entry (policy_delay 2, net_arch [256, 256]); CrossQ's defaults otherwise.
+    assert (settings["policy"], settings["policy_delay"], settings["n_timesteps"]) == ("ParamTanhPolicy", 2, 20_000)
+    assert settings["policy_kwargs"] == {"net_arch": [256, 256]}
+    walker = load_hyperparams("crossq", "BipedalWalker-v3", "classic")
+    assert walker["policy_kwargs"] == {"net_arch": {"pi": [256, 256], "qf": [1024, 1024]}}
+    tiny = dict(learning_starts=16, buffer_size=200, batch_size=16, policy_kwargs=dict(net_arch=[8]))
+    model = build_model("crossq", "Pendulum-v1", load_hyperparams("crossq", "Pendulum-v1", "classic", tiny), seed=0)
+    assert type(model.policy) is CROSSQ_POLICY_ALIASES["ClassicTanhPolicy"] and model.policy_delay == 2
+    model.learn(80)
+
+
 @pytest.mark.parametrize(
     ("override", "match"),
     [
@@ -437,6 +488,13 @@ class TestBadInput:
             SAC_POLICY_ALIASES[policy](obs_space, spaces.Discrete(3), lr)
         with pytest.raises(ValueError, match="action_space must have finite bounds"):
             SAC_POLICY_ALIASES[policy](obs_space, spaces.Box(-np.inf, np.inf, (2,), np.float32), lr)
+
+    @pytest.mark.parametrize("policy", ["ParamTanhPolicy", "ClassicTanhPolicy"])
+    def test_crossq_refuses_dict_observations(self, policy: str) -> None:
+        env = SimpleMultiObsEnv(random_start=True, discrete_actions=False)
+        kwargs = dict(features_extractor_class=CombinedExtractor)  # even with an extractor that reads a Dict
+        with pytest.raises(ValueError, match="CrossQ cannot train on a Dict observation space"):
+            CrossQ(policy, env, policy_kwargs=kwargs)
 
     def test_get_std_without_gsde(self) -> None:
         model = SAC("ParamTanhPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[8]))

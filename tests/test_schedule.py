@@ -12,7 +12,8 @@ from typing import Any
 
 import pytest
 import torch as th
-from stable_baselines3 import DDPG, TD3
+from sb3_contrib import CrossQ
+from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
@@ -20,7 +21,8 @@ import sb3_paramact
 from sb3_paramact.heads.freezing import frozen_part, head_parameters, trunk_parameters
 from sb3_paramact.heads.schedule import LockUnlockSchedule
 
-MODEL_LIST = [TD3, DDPG]
+#: Every family: TD3/DDPG, SAC's stochastic head, and CrossQ (whose trunk has normalisation layers).
+MODEL_LIST = [TD3, DDPG, SAC, CrossQ]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 
 
@@ -119,13 +121,14 @@ RESUME = textwrap.dedent(
     import json, sys
     import gymnasium as gym
     import torch as th
-    from stable_baselines3 import DDPG, TD3
+    from sb3_contrib import CrossQ
+    from stable_baselines3 import DDPG, SAC, TD3
     import sb3_paramact
     from sb3_paramact.heads.freezing import frozen_part, head_parameters, trunk_parameters
     from sb3_paramact.common.safe_load import safe_load
     from sb3_paramact.heads.schedule import LockUnlockSchedule
 
-    algo = {"TD3": TD3, "DDPG": DDPG}[sys.argv[2]]
+    algo = {"TD3": TD3, "DDPG": DDPG, "SAC": SAC, "CrossQ": CrossQ}[sys.argv[2]]
     if sys.argv[3] == "safe":
         model = safe_load(sys.argv[1], algo, "Pendulum-v1", device="cpu", seed=1)
     else:

@@ -19,11 +19,12 @@ from pathlib import Path
 
 import pytest
 import yaml
-from sb3_contrib import TQC
+from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import DDPG, SAC, TD3
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy, ParamTanhSACPolicy
+from sb3_paramact.crossq.policies import ParamTanhCrossQPolicy
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.tqc.policies import ClassicTanhTQCPolicy
 from sb3_paramact.zoo.hyperparams_command import main as hyperparams_main
@@ -34,13 +35,18 @@ ENV_ID = "Pendulum-v1"
 ALGOS = {"ddpg": DDPG, "td3": TD3}
 POLICIES = {"param": ParamTanhPolicy, "classic": ClassicTanhPolicy}
 # SAC and TQC: one run each (rl-zoo3's tuned settings; the registry's paper settings are DDPG/TD3's).
-STOCHASTIC_RUNS = {("sac", "param"): (SAC, ParamTanhSACPolicy), ("tqc", "classic"): (TQC, ClassicTanhTQCPolicy)}
+STOCHASTIC_RUNS = {
+    ("sac", "param"): (SAC, ParamTanhSACPolicy),
+    ("tqc", "classic"): (TQC, ClassicTanhTQCPolicy),
+    ("crossq", "param"): (CrossQ, ParamTanhCrossQPolicy),
+}
 CALLBACK = "sb3_paramact.callbacks.ParamActivationCallback"
 REPO = Path(__file__).resolve().parent.parent
 RUNS = [(algo, variant) for algo in ALGOS for variant in HEAD_VARIANTS]  # ddpg, td3
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 TIMEOUT = 240
-ZOO_ALGOS = ("ddpg", "td3", "sac", "tqc")  # rl-zoo3's own; CAPS runs through `sb3-paramact zoo` (test_caps_zoo.py)
+# rl-zoo3's own algorithms; CAPS runs through `sb3-paramact zoo` (test_caps_zoo.py)
+ZOO_ALGOS = ("ddpg", "td3", "sac", "tqc", "crossq")
 
 
 @dataclass
@@ -180,7 +186,7 @@ def test_train_sac_and_tqc(zoo_runs: dict[tuple[str, str], ZooRun], algo: str, v
     assert type(model.policy) is policy_class
     assert (model.num_timesteps, model.learning_starts, model.batch_size) == (300, 50, 64)
     assert model.lr_schedule(1.0) == 1e-3 and model.ent_coef == "auto"  # rl-zoo3's Pendulum entry, SAC's default
-    [log_dir] = (run.tensorboard / ENV_ID).glob(f"{algo.upper()}_*")
+    [log_dir] = (run.tensorboard / ENV_ID).glob(f"{algo_class.__name__}_*")  # SB3's tb_log_name: the class's
     accumulator = EventAccumulator(str(log_dir), size_guidance={"scalars": 0})
     accumulator.Reload()
     scalars = set(accumulator.Tags()["scalars"])
@@ -252,7 +258,7 @@ def test_hyperparams_command(capsys: pytest.CaptureFixture[str]) -> None:
     printed = yaml.safe_load(capsys.readouterr().out)
     assert printed == {"BipedalWalker-v3": load_hyperparams("td3", "BipedalWalker-v3", "classic")}
     for argv, message in [
-        (["ppo"], "unknown ALGO ['ppo']; choose from ['ddpg', 'td3', 'sac', 'tqc', 'caps_ddpg', 'caps_td3']"),
+        (["ppo"], "unknown ALGO ['ppo']; choose from ['ddpg', 'td3', 'sac', 'tqc', 'crossq', 'caps_ddpg', 'caps_td3']"),
         (["ddpg", "td3", "--env", ENV_ID], "--env needs exactly one ALGO"),
         (["--variant", "classic"], "--variant only applies with --env"),
         (["ddpg", "--env", "Pendulum-v0"], "env_id must be one of ['Pendulum-v1'"),

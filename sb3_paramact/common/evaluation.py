@@ -10,7 +10,6 @@ own float32 ``predict`` by one unit in the last place.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,7 +21,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_paramact.common.sb3_compat import keep_float64_observations
+from sb3_paramact.common.sb3_compat import copy_without_samples, keep_float64_observations
 
 EnvWrapper = Callable[[gym.Env], gym.Env]
 
@@ -77,7 +76,7 @@ class BatchedPolicy:
 
     def __init__(self, policy: BasePolicy) -> None:
         self.policy = policy
-        self.policy64 = copy.deepcopy(policy).to(dtype=th.float64)
+        self.policy64 = copy_without_samples(policy).to(dtype=th.float64)
         self.policy64.set_training_mode(False)
         keep_float64_observations(self.policy64)
         assert isinstance(policy.action_space, spaces.Box)

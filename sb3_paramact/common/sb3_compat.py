@@ -7,19 +7,23 @@ error that says which member and what to do, instead of a confusing failure deep
 
 from __future__ import annotations
 
+import copy
 import functools
 import inspect
 import io
-from typing import Any
+from typing import Any, TypeVar
 
 import torch as th
 from gymnasium import Env
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.logger import HumanOutputFormat
 from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
+
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 #: Private member -> the parameters (after ``self``) this package calls it with.
 PRIVATE_MEMBERS: dict[str, tuple[Any, str, tuple[str, ...]]] = {
@@ -82,3 +86,27 @@ def keep_float64_observations(module: nn.Module) -> None:
     for sub in module.modules():
         if isinstance(sub, BaseModel):
             sub.extract_features = functools.partial(_float64_features, sub)  # type: ignore[method-assign]
+
+
+def copy_without_samples(module: ModuleT) -> ModuleT:
+    """A deep copy of ``module`` (a policy or an actor) without the state of its distributions' last samples.
+
+    An SB3 distribution keeps the tensors of its last sample (gSDE's exploration matrix, the squash's ``k``
+    and ``x0``, nested in a distribution that wraps another). After a training step whose last actor call
+    kept its graph (CrossQ's delayed actor update, for one) they are still attached to it, and
+    ``copy.deepcopy`` refuses such tensors; acting deterministically needs none of them, so the copy's
+    distributions start without them.
+    """
+    memo: dict[int, Any] = {}
+    pending: list[Any] = [getattr(m, "action_dist", None) for m in module.modules()]
+    seen: set[int] = set()
+    while pending:
+        dist = pending.pop()
+        if not isinstance(dist, Distribution) or id(dist) in seen:
+            continue
+        seen.add(id(dist))
+        for value in vars(dist).values():
+            if isinstance(value, th.distributions.Distribution) or (isinstance(value, th.Tensor) and not value.is_leaf):
+                memo[id(value)] = None
+            pending.append(value)
+    return copy.deepcopy(module, memo)

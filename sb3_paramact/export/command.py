@@ -15,7 +15,7 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
         prog="sb3-paramact export",
         description=(
-            "Export the deterministic actor of a saved TD3/DDPG/SAC/TQC model, with SB3's preprocessing, "
+            "Export the deterministic actor of a saved TD3/DDPG/SAC/TQC/CrossQ model, with SB3's preprocessing, "
             "the head and the map to the action bounds, so that its output equals "
             "model.predict(obs, deterministic=True). The file is checked against predict after writing."
         ),
@@ -30,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--channels-last", action="store_true", help="take image observations as (H, W, C), the env's own layout"
     )
-    parser.add_argument("--algo", help="algorithm of the model (td3, ddpg, sac, tqc); read off the file by default")
+    parser.add_argument(
+        "--algo", help="algorithm of the model (td3, ddpg, sac, tqc, crossq); read off the file by default"
+    )
     parser.add_argument(
         "--safe-env",
         metavar="ENV_ID",

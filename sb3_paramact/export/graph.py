@@ -6,14 +6,13 @@ that reproduces ``policy.predict(obs, deterministic=True)`` for a batch of obser
 1. ``VecNormalize`` observation normalisation, when given (in float64, as numpy computes it);
 2. SB3's preprocessing (``preprocess_obs``: image scaling, ``Dict`` observations), which the actor's
    ``extract_features`` applies;
-3. the deterministic actor: TD3/DDPG ``actor(obs)``, or the mode of a SAC/TQC actor's distribution;
+3. the deterministic actor: TD3/DDPG ``actor(obs)``, or the mode of a SAC/TQC/CrossQ actor's distribution;
 4. the affine map from [-1, 1] to the action bounds (``unscale_action``) and the clipping that ``predict``
    applies (the package's policies clip after unscaling; a policy without a squashed output is clipped).
 """
 
 from __future__ import annotations
 
-import copy
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +23,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.distributions import (
     DiagGaussianDistribution,
-    Distribution,
     SquashedDiagGaussianDistribution,
     StateDependentNoiseDistribution,
 )
@@ -35,6 +33,7 @@ from stable_baselines3.sac.policies import Actor as SACActor
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
+from sb3_paramact.common.sb3_compat import copy_without_samples
 from sb3_paramact.heads.policy import has_param_head
 
 ACTION_OUTPUT = "action"
@@ -146,24 +145,8 @@ class _CustomMode(_Mode):
 
 
 def _cpu_copy(actor: nn.Module) -> nn.Module:
-    """A CPU copy of ``actor`` in eval mode, without the state of its distribution's last sample.
-
-    A distribution keeps the tensors of its last sample (gSDE's exploration matrix, the squash's ``k`` and
-    ``x0``, nested in a distribution that wraps another), still attached to the autograd graph after a
-    training step, which ``deepcopy`` refuses; the deterministic action needs none of them.
-    """
-    memo: dict[int, Any] = {}
-    pending, seen = [getattr(actor, "action_dist", None)], set()
-    while pending:
-        dist = pending.pop()
-        if not isinstance(dist, Distribution) or id(dist) in seen:
-            continue
-        seen.add(id(dist))
-        for value in vars(dist).values():
-            if isinstance(value, th.distributions.Distribution) or (isinstance(value, th.Tensor) and not value.is_leaf):
-                memo[id(value)] = None
-            pending.append(value)
-    return copy.deepcopy(actor, memo).cpu().eval()
+    """A CPU copy of ``actor`` in eval mode (running normalisation statistics), without its last sample's state."""
+    return copy_without_samples(actor).cpu().eval()
 
 
 def deterministic_actor(policy: BasePolicy) -> _Mode:
@@ -173,7 +156,7 @@ def deterministic_actor(policy: BasePolicy) -> _Mode:
 
     - An actor with a ``deterministic_action(obs)`` method (the extension point for new actors) uses it.
     - A ``TD3Policy`` (TD3, DDPG, the package's policies) uses ``actor(obs)``.
-    - SB3's SAC actor and sb3-contrib's TQC actor (their own ``forward`` and a Gaussian ``action_dist`` of
+    - SB3's SAC actor and sb3-contrib's TQC and CrossQ actors (their own ``forward`` and a Gaussian ``action_dist`` of
       SB3's classes) use the mode of that distribution; a subclass that changes either must define
       ``deterministic_action``.
 
@@ -183,7 +166,7 @@ def deterministic_actor(policy: BasePolicy) -> _Mode:
     actor = getattr(policy, "actor", None)
     if not isinstance(actor, nn.Module):
         raise TypeError(
-            f"export needs a policy with an actor network (TD3, DDPG, SAC, TQC), got {type(policy).__name__}"
+            f"export needs a policy with an actor network (TD3, DDPG, SAC, TQC, CrossQ), got {type(policy).__name__}"
         )
     actor = _cpu_copy(actor)
     if callable(getattr(actor, "deterministic_action", None)):
@@ -201,20 +184,21 @@ def deterministic_actor(policy: BasePolicy) -> _Mode:
             return _GaussianMode(actor, squash=False)
     raise TypeError(
         f"cannot export the deterministic path of {type(policy).__name__} (actor {type(actor).__name__}): it is "
-        "neither a TD3Policy nor SB3's SAC/TQC actor with its own forward and Gaussian action_dist; give the "
+        "neither a TD3Policy nor SB3's SAC/TQC/CrossQ actor with its own forward and Gaussian action_dist; give the "
         "actor a deterministic_action(obs) method returning what policy._predict(obs, deterministic=True) returns"
     )
 
 
 def _gaussian_forwards() -> set[Any]:
-    """The ``forward`` of SB3's SAC actor and sb3-contrib's TQC actor (``mean`` -> distribution -> mode)."""
+    """The ``forward`` of SB3's SAC actor and sb3-contrib's TQC and CrossQ actors (``mean`` -> distribution -> mode)."""
     forwards: set[Any] = {SACActor.forward}
     try:
+        from sb3_contrib.crossq.policies import Actor as CrossQActor
         from sb3_contrib.tqc.policies import Actor as TQCActor
     except ImportError:
         pass
     else:
-        forwards.add(TQCActor.forward)
+        forwards.update((TQCActor.forward, CrossQActor.forward))
     return forwards
 
 
@@ -238,7 +222,7 @@ class DeployedActor(nn.Module):
     ``(batch, n_actuators)`` of a parameterised head (in the actor's pre-action units, before the map to
     the action bounds).
 
-    :param policy: A policy of TD3, DDPG, SAC or TQC with a ``Box`` action space
+    :param policy: A policy of TD3, DDPG, SAC, TQC or CrossQ with a ``Box`` action space
     :param vec_normalize: The ``VecNormalize`` the model was trained with; its observation statistics are
         baked into the graph (reward normalisation is not involved in acting)
     :param activation_params: Also output ``k`` and ``x0`` (needs a parameterised head)

@@ -23,8 +23,8 @@ from sb3_paramact.common.safe_load import file_algorithms, safe_load, stored_pol
 
 
 def algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
-    """Algorithm name -> class, for the algorithms whose models can be exported (TQC when sb3-contrib is installed)."""
-    return all_algorithm_classes(("td3", "ddpg", "sac", "tqc"))
+    """Algorithm name -> class, for the algorithms whose models can be exported (TQC, CrossQ with sb3-contrib)."""
+    return all_algorithm_classes(("td3", "ddpg", "sac", "tqc", "crossq"))
 
 
 def _policy_bases() -> list[tuple[type, type[BaseAlgorithm]]]:
@@ -83,7 +83,7 @@ def algorithm_for(policy_class: type) -> type[BaseAlgorithm]:
     names = ", ".join(base.__name__ for base, _ in _policy_bases())
     raise ValueError(
         f"policy {policy_class.__module__}.{policy_class.__qualname__} cannot be exported: "
-        f"export supports subclasses of {names} (TD3, DDPG, SAC, TQC)"
+        f"export supports subclasses of {names} (TD3, DDPG, SAC, TQC, CrossQ)"
     )
 
 

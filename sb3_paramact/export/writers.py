@@ -123,7 +123,7 @@ def export_onnx(
     observation space's dtype; outputs are ``action`` ``(batch, *action_shape)`` in float32, equal to
     ``model.predict(obs, deterministic=True)``, and with ``activation_params`` also ``k`` and ``x0``.
 
-    :param model: A TD3, DDPG, SAC or TQC model, or its policy
+    :param model: A TD3, DDPG, SAC, TQC or CrossQ model, or its policy
     :param path: File to write (one self-contained ``.onnx`` file)
     :param vec_normalize: The ``VecNormalize`` the model was trained with, to bake in its obs normalisation
     :param activation_params: Also output the learned ``k`` and ``x0`` per actuator
@@ -177,7 +177,7 @@ def export_torchscript(
     ``module(*obs)`` takes the tensors in the order of the file's metadata ``inputs`` and returns the
     action (or ``(action, k, x0)`` with ``activation_params``), as :func:`export_onnx`.
 
-    :param model: A TD3, DDPG, SAC or TQC model, or its policy
+    :param model: A TD3, DDPG, SAC, TQC or CrossQ model, or its policy
     :param path: File to write
     :param vec_normalize: The ``VecNormalize`` the model was trained with, to bake in its obs normalisation
     :param activation_params: Also output the learned ``k`` and ``x0`` per actuator

@@ -70,6 +70,11 @@ def trunk_parameters(actor: nn.Module) -> list[nn.Parameter]:
     return [p for p in actor.parameters() if id(p) not in head]
 
 
+def trunk_state(actor: nn.Module) -> dict[str, th.Tensor]:
+    """Copies of the trunk's parameters and buffers (CrossQ's normalisation statistics): what a frozen trunk keeps."""
+    return {name: value.detach().clone() for name, value in actor.state_dict().items() if not name.startswith("head.")}
+
+
 _PARTS = {"trunk": trunk_parameters, "head": head_parameters}
 
 

@@ -271,8 +271,10 @@ class HeadActorMixin(HeadOptionAttributes):
 _FORMS: dict[str, type[BaseFeaturesExtractor]] = {"Cnn": NatureCNN, "MultiInput": CombinedExtractor}
 
 
-def observation_forms(param_policy: type[Any], classic_policy: type[Any]) -> dict[str, Any]:
-    """The six policy names of a family: the Mlp forms given, and their Cnn and MultiInput forms made here.
+def observation_forms(
+    param_policy: type[Any], classic_policy: type[Any], prefixes: tuple[str, ...] = ("Cnn", "MultiInput")
+) -> dict[str, Any]:
+    """The policy names of a family: the Mlp forms given, and their Cnn and MultiInput forms made here.
 
     Each made form is a subclass whose only change is its default features extractor (``NatureCNN`` for
     images, ``CombinedExtractor`` for ``Dict`` observations), named ``Cnn<Class>``/``MultiInput<Class>`` in the
@@ -280,17 +282,24 @@ def observation_forms(param_policy: type[Any], classic_policy: type[Any]) -> dic
 
     :param param_policy: The family's ``ParamTanh`` policy (``ParamTanhPolicy``, ``ParamTanhSACPolicy``, ...)
     :param classic_policy: The family's classic-head policy
+    :param prefixes: The forms to make, among ``"Cnn"`` and ``"MultiInput"`` (all six names by default)
     :return: Registered name (``"ParamTanhPolicy"``, ``"CnnParamTanhPolicy"``, ...) -> class
     """
     aliases: dict[str, Any] = {}
     for variant, base in (("param", param_policy), ("classic", classic_policy)):
         name = HEAD_VARIANTS[variant]
         aliases[name] = base
-        for prefix, extractor in _FORMS.items():
+        for prefix in prefixes:
+            extractor = _FORMS[prefix]
             form_name = f"{prefix}{base.__name__}"
             doc = f":class:`{base.__name__}` with ``{extractor.__name__}`` as its default features extractor."
             attributes = {"__doc__": doc, "__module__": base.__module__, "__qualname__": form_name,
                           "default_features_extractor_class": extractor}  # fmt: skip
             aliases[f"{prefix}{name}"] = type(form_name, (base,), attributes)
-    order = [f"{prefix}{HEAD_VARIANTS[v]}" for v in ("param", "classic") for prefix in ("", "Cnn", "MultiInput")]
+    order = [
+        f"{prefix}{HEAD_VARIANTS[v]}"
+        for v in ("param", "classic")
+        for prefix in ("", *_FORMS)
+        if prefix in ("", *prefixes)
+    ]
     return {name: aliases[name] for name in order}

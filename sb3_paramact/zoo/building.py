@@ -25,10 +25,6 @@ from sb3_paramact.zoo.settings import (
     validated,
 )
 
-#: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
-#: ``tqc`` (sb3-contrib's TQC) only with sb3-contrib. From the one table, :data:`sb3_paramact.algorithms.ALGORITHMS`.
-#: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-
 
 def make_action_noise(
     noise_type: str | None, noise_std: float | None, action_space: spaces.Space

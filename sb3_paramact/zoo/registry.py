@@ -22,10 +22,6 @@ from sb3_paramact.zoo.settings import (
     validate_settings,
 )
 
-#: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
-#: ``tqc`` (sb3-contrib's TQC) only with sb3-contrib. From the one table, :data:`sb3_paramact.algorithms.ALGORITHMS`.
-#: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-
 
 def hyperparams_dir() -> Path:
     """Return the folder holding one ``<algo>.yml`` per known algo: the packaged copy or, in a checkout, the source one.

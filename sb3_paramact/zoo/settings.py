@@ -23,14 +23,10 @@ from sb3_paramact.algorithms import algorithm_classes
 from sb3_paramact.caps import check_caps_arguments
 
 #: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
-#: ``tqc`` (sb3-contrib's TQC) only with sb3-contrib. From the one table, :data:`sb3_paramact.algorithms.ALGORITHMS`.
+#: ``tqc`` and ``crossq`` (sb3-contrib's) only with sb3-contrib. From the one table,
+#: :data:`sb3_paramact.algorithms.ALGORITHMS`.
 #: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-
-
-#: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
-#: ``tqc`` (sb3-contrib's TQC) only with sb3-contrib. From the one table, :data:`sb3_paramact.algorithms.ALGORITHMS`.
-#: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-ALGO_CLASSES: dict[str, type[Any]] = algorithm_classes(("ddpg", "td3", "sac", "tqc", "caps_ddpg", "caps_td3"))
+ALGO_CLASSES: dict[str, type[Any]] = algorithm_classes(("ddpg", "td3", "sac", "tqc", "crossq", "caps_ddpg", "caps_td3"))
 
 
 KNOWN_ALGOS: tuple[str, ...] = tuple(ALGO_CLASSES)

@@ -28,7 +28,7 @@ from sb3_paramact.experiments.common.machine import library_versions, machine_in
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.records import Damage, RunStore, make_record, sha256
 from sb3_paramact.experiments.common.scratch import scratch_folder
-from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts, trunk_parameters
+from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts, trunk_state
 from sb3_paramact.zoo.building import build_callbacks, build_model, make_action_noise
 from sb3_paramact.zoo.settings import ALGO_CLASSES
 
@@ -210,7 +210,7 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
     th.manual_seed(task.seed)
     if task.arm == "head_only":
         freeze_trunk(model)
-    trunk = [p.detach().clone() for p in trunk_parameters(model.actor)]
+    trunk = trunk_state(model.actor)
     counts = trainable_parameter_counts(model)
     start, done, curve = time.perf_counter(), 0, []
     for step in config["eval_steps"]:
@@ -218,7 +218,7 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
         model.learn(step - done, reset_num_timesteps=done == 0, callback=callback)
         done = step
         curve.append({"step": step, **_evaluate(config, model, changed=True)})
-    trunk_unchanged = all(th.equal(b, a) for b, a in zip(trunk, trunk_parameters(model.actor)))
+    trunk_unchanged = all(th.equal(trunk[name], value) for name, value in trunk_state(model.actor).items())
     if task.arm == "head_only" and not trunk_unchanged:
         raise RuntimeError("head-only fine-tuning changed the actor's trunk; this is a bug")
     return {
