@@ -1,8 +1,8 @@
 """Gradient steps per second of MlpPolicy, ClassicTanhPolicy and ParamTanhPolicy, side by side.
 
-Rows for DDPG, TD3, SAC, TQC and CrossQ (TQC and CrossQ with sb3-contrib installed). SAC, TQC and CrossQ have
-the stochastic heads (``sb3_paramact.heads.stochastic``) and only the Mlp, Mlp A/A, Classic and ParamTanh variants (the plain, floor
-and baseline variants are deterministic heads; their cells read n/a).
+Rows for DDPG, TD3, SAC, TQC and CrossQ (TQC and CrossQ with sb3-contrib installed). SAC, TQC and CrossQ
+have the stochastic heads (``sb3_paramact.heads.stochastic``) and only the Mlp, Mlp A/A, Classic and ParamTanh
+variants (the plain, floor and baseline variants are deterministic heads; their cells read n/a).
 
 The "plain" variants are the same policies with the heads of ``tests.oracle`` (separate
 ``nn.Linear`` layers, ordinary autograd: the implementation before the fusion), to show what it saves.
