@@ -2,9 +2,10 @@
 
 Importing the package registers the policy names on ``TD3``, ``DDPG`` and ``SAC`` (and so on the CAPS
 algorithms, which share their aliases), and on sb3-contrib's ``TQC`` when sb3-contrib is installed (its
-policies are in :mod:`sb3_paramact.tqc.policies`). ``CAPSTQC`` is imported on first use, as it needs
-sb3-contrib (the ``contrib`` extra). The module paths of releases 0.1.0 and 0.2.0 (``sb3_paramact.policies``,
-...), which saved model files name, stay importable (:mod:`sb3_paramact._moved`).
+policies are in :mod:`sb3_paramact.tqc.policies`). Imported by rl-zoo3 (``--gym-packages sb3_paramact``), it
+also gives rl-zoo3's ``--optimize`` the head's search space (:mod:`sb3_paramact.zoo.tuning`). ``CAPSTQC`` is
+imported on first use, as it needs sb3-contrib (the ``contrib`` extra). The module paths of releases 0.1.0 and
+0.2.0 (``sb3_paramact.policies``, ...), which saved model files name, stay importable (:mod:`sb3_paramact._moved`).
 
 The package by concern: ``heads`` (the layers, their options, freezing, the lock/unlock schedule), ``td3``,
 ``sac``, ``tqc`` (each family's policies), ``caps``, ``common`` (callback, evaluation, safe loading, actuator
@@ -12,6 +13,7 @@ wrappers), ``export``, ``zoo`` (registry, rl-zoo3), ``experiments`` (``compare``
 ``algorithms`` is the one table of algorithm names, ``cli`` the ``sb3-paramact`` command.
 """
 
+import sys
 from typing import Any
 
 from sb3_paramact import _moved
@@ -43,6 +45,10 @@ __version__ = "0.2.0"
 
 _moved.install()
 register_policies()
+if "rl_zoo3.hyperparams_opt" in sys.modules:  # rl-zoo3 imports this package (--gym-packages): its tuner learns the head
+    from sb3_paramact.zoo.tuning import install_samplers
+
+    install_samplers()
 
 
 def __getattr__(name: str) -> Any:

@@ -23,6 +23,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.common.extras import MissingExtraError, import_extra, report_missing_extra
+from sb3_paramact.zoo.tuning import install_samplers
 
 ZOO_COMMANDS: tuple[str, ...] = ("train", "enjoy")
 
@@ -68,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         register_zoo_algos()
         run = getattr(import_extra(f"rl_zoo3.{command}", "zoo", _PURPOSE), command)  # enjoy needs requests
+        install_samplers()  # this package was imported before rl-zoo3's tuner, so its import did not
     except MissingExtraError as error:
         return report_missing_extra(_PROG, error)
     saved_argv = sys.argv
