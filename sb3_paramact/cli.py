@@ -26,6 +26,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "sb3_paramact.zoo.hyperparams_command",
         "print the packaged rl-zoo3 hyperparameter files (paths, env ids, settings)",
     ),
+    "tuned": (
+        "sb3_paramact.zoo.tuned_command",
+        "write the best trial of an rl-zoo3 --optimize study as an rl-zoo3 hyperparameter entry (for --conf-file)",
+    ),
     "zoo": (
         "sb3_paramact.zoo.command",
         "run rl-zoo3's train or enjoy with the CAPS algorithms (caps_ddpg, caps_sac, caps_td3, caps_tqc) added",

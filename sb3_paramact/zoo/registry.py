@@ -49,13 +49,29 @@ def hyperparams_file(algo: str) -> Path:
     return hyperparams_dir() / f"{_check_algo(algo)}.yml"
 
 
-def _read_registry(algo: str) -> dict[str, dict[str, Any]]:
-    path = hyperparams_file(algo)
-    with path.open(encoding="utf-8") as file:
-        data = yaml.safe_load(file)
+def read_conf_file(path: Path) -> dict[str, dict[str, Any]]:
+    """Read an rl-zoo3 hyperparameter YAML file (``--conf-file``): env id (or ``default``) -> its settings.
+
+    :param path: The file, e.g. one of :func:`hyperparams_file` or one written by ``sb3-paramact tuned``
+    :raises ValueError: if it cannot be read or is not such a mapping
+    """
+    try:
+        with Path(path).open(encoding="utf-8") as file:
+            data = yaml.safe_load(file)
+    except (OSError, yaml.YAMLError) as error:
+        raise ValueError(f"{str(path)!r} cannot be read as rl-zoo3 YAML: {error}") from None
     if not isinstance(data, dict) or not all(isinstance(entry, dict) for entry in data.values()):
         raise ValueError(f"{path} must map each env id to a mapping of settings")
     return data
+
+
+def conf_entry(entries: dict[str, dict[str, Any]], env_id: str) -> dict[str, Any] | None:
+    """The entry rl-zoo3 takes for ``env_id`` from a file's ``entries``: the env's own, else ``default``, else None."""
+    return entries.get(env_id, entries.get("default"))
+
+
+def _read_registry(algo: str) -> dict[str, dict[str, Any]]:
+    return read_conf_file(hyperparams_file(algo))
 
 
 def known_envs(algo: str) -> list[str]:
@@ -66,20 +82,32 @@ def known_envs(algo: str) -> list[str]:
     return list(_read_registry(algo))
 
 
-def compose_settings(algo: str, env_id: str, policy: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The registry's entry for ``(algo, env_id)`` with ``policy`` and ``overrides``, not yet validated.
+def compose_settings(
+    algo: str,
+    env_id: str,
+    policy: str,
+    overrides: dict[str, Any] | None = None,
+    entry: dict[str, Any] | None = None,
+    source: str | None = None,
+) -> dict[str, Any]:
+    """The registry's entry for ``(algo, env_id)`` (or ``entry``) with ``policy`` and ``overrides``, not yet validated.
 
     For callers that add to the entry before validating it once (``compare``'s variants add a callback);
     others call :func:`load_hyperparams`.
 
+    :param entry: Settings that replace the registry's entry (one of an rl-zoo3 ``--conf-file``), or None
+    :param source: Where ``entry`` comes from, for the messages
     :raises ValueError: for an unknown algo, env or override key, or an override of ``policy``
     """
-    registry = _read_registry(_check_algo(algo))
-    if env_id not in registry:
-        raise ValueError(f"env_id must be one of {list(registry)} for {algo}, got {env_id!r}")
-    settings = copy.deepcopy(registry[env_id])
+    _check_algo(algo)
+    if entry is None:
+        registry = _read_registry(algo)
+        if env_id not in registry:
+            raise ValueError(f"env_id must be one of {list(registry)} for {algo}, got {env_id!r}")
+        entry, source = registry[env_id], str(hyperparams_file(algo))
+    settings = copy.deepcopy(entry)
     if "n_timesteps" not in settings:  # rl-zoo3 requires it too
-        raise ValueError(f"the {algo} entry of {env_id} in {hyperparams_file(algo)} has no n_timesteps")
+        raise ValueError(f"the {algo} entry of {env_id} in {source} has no n_timesteps")
     overrides = dict(overrides or {})
     if "policy" in overrides:
         raise ValueError(f"override 'policy' is not allowed: choose it with variant= (one of {sorted(HEAD_VARIANTS)})")
