@@ -33,6 +33,10 @@ class Preset:
     :param episodes: Episodes per test trial
     :param eval_freq: Environment steps between two checkpoint evaluations; None: a twentieth of the budget
         (21 checkpoints with the untrained one at step 0)
+    :param conf_entries: ``(env id, policy name)`` -> the entry of a ``--conf-file`` (rl-zoo3's format, e.g.
+        written by ``sb3-paramact tuned``) that replaces the registry's entry for the variants of that policy
+        (not the CAPS ones, whose entries hold the CAPS settings); of :attr:`overrides` and
+        :attr:`env_overrides`, only ``n_timesteps`` (a budget) applies over such an entry, ``--set`` does
 
     Read by ``adapt`` only:
 
@@ -54,6 +58,7 @@ class Preset:
     trials: int = 20
     episodes: int = 10
     eval_freq: int | None = None
+    conf_entries: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     adapt_steps: int = 5000
     eval_every: int = 1000
     adapt_learning_starts: int = 500

@@ -47,8 +47,15 @@ class Variant:
             raise ValueError(f"CAPS variants need --algo among {sorted(CAPS_ALGO_OF)}, got {algo!r}")
         return CAPS_ALGO_OF[algo]
 
-    def settings(self, algo: str, env_id: str, overrides: dict[str, Any], n_timesteps: int | None) -> Settings:
-        """The registry's settings of ``env_id`` for this variant: its policy, and its schedule callback.
+    def settings(
+        self,
+        algo: str,
+        env_id: str,
+        overrides: dict[str, Any],
+        n_timesteps: int | None,
+        entry: dict[str, Any] | None = None,
+    ) -> Settings:
+        """The registry's settings of ``env_id`` for this variant (or ``entry``): its policy, and its schedule callback.
 
         Validated once, here; the grid, the worker and the model builder take them as they are.
 
@@ -56,11 +63,12 @@ class Variant:
         :param env_id: A registry env id
         :param overrides: Settings replacing the registry's
         :param n_timesteps: The training budget (None: the registry's)
+        :param entry: An entry of a ``--conf-file`` that replaces the registry's, or None
         """
         overrides = dict(overrides)
         if n_timesteps is not None:
             overrides["n_timesteps"] = n_timesteps
-        settings = compose_settings(self.algo(algo), env_id, self.policy, overrides)
+        settings = compose_settings(self.algo(algo), env_id, self.policy, overrides, entry, "--conf-file")
         if self.lockstep:
             budget = settings["n_timesteps"]  # checked below, with the rest; a bad one gives phases of 1 until then
             phase = max(1, int(budget * LOCKSTEP_PHASE_FRACTION)) if isinstance(budget, int | float) else 1

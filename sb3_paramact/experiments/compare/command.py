@@ -26,7 +26,7 @@ from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
-from sb3_paramact.experiments.compare.grid import build_grid
+from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
@@ -45,6 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_shared_options(parser, KNOWN_ALGOS, list(PRESETS), list(VARIANTS))
     parser.set_defaults(preset=DEFAULT_PRESET)
     parser.add_argument("--envs", nargs="+", help="environments (default: the preset's)")
+    parser.add_argument(
+        "--conf-file",
+        dest="conf_files",
+        action="append",
+        type=Path,
+        default=[],
+        metavar="FILE",
+        help="an rl-zoo3 hyperparameter YAML file (e.g. from sb3-paramact tuned) whose entry of each env replaces "
+        "the registry's for the variants of the entry's policy (repeatable: one file per tuned policy; --set "
+        "still applies over it)",
+    )
     parser.add_argument("--trials", type=positive_int("--trials"), help="test trials per best model")
     parser.add_argument("--episodes", type=positive_int("--episodes"), help="episodes per test trial")
     parser.add_argument("--eval-freq", type=positive_int("--eval-freq"), help="steps between checkpoint evaluations")
@@ -101,6 +112,8 @@ def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     """The preset with the command line's changes, and its runs; raises ValueError on bad input."""
     preset, overrides = take_budget(preset_from_args(args), dict(args.overrides), args.n_timesteps)
     variants = parse_variants(args.variants, list(VARIANTS)) if args.variants else DEFAULT_VARIANTS
+    if args.conf_files:
+        preset = preset.with_changes(conf_entries=read_conf_entries(args.conf_files, preset.envs, variants))
     return preset, build_grid(preset, variants, overrides)
 
 
@@ -153,6 +166,7 @@ def _header(args: argparse.Namespace, preset: Preset, command: str) -> dict[str,
             if preset.train_episode_steps
             else {}
         ),
+        **({"conf files": ", ".join(str(path) for path in args.conf_files)} if args.conf_files else {}),
         "overrides of the registry": {**preset.overrides, **dict(args.overrides)},
         **{
             f"overrides for {env}": preset.overrides_for(env, dict(args.overrides))

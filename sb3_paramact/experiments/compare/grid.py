@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from sb3_paramact.common.smoothness import MIN_STEPS
@@ -9,8 +10,40 @@ from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.zoo.building import check_buildable
-from sb3_paramact.zoo.registry import known_envs
+from sb3_paramact.zoo.registry import conf_entry, known_envs, read_conf_file
 from sb3_paramact.zoo.settings import refuse_unapplied
+
+
+def read_conf_entries(
+    files: list[Path], envs: tuple[str, ...], variants: tuple[str, ...]
+) -> dict[tuple[str, str], dict[str, Any]]:
+    """``--conf-file``: each file's entry of each env (or its ``default``), by ``(env id, its policy)``.
+
+    An entry replaces the registry's for the variants of its policy, as :attr:`Preset.conf_entries` says.
+
+    :raises ValueError: for a file that cannot be read, gives no entry of a variant that runs, or gives an
+        entry that another file gives too
+    """
+    policies = {VARIANTS[variant].policy for variant in variants if not VARIANTS[variant].caps}
+    found: dict[tuple[str, str], dict[str, Any]] = {}
+    sources: dict[tuple[str, str], Path] = {}
+    for path in files:
+        entries = read_conf_file(path)
+        used = False
+        for env_id in envs:
+            entry = conf_entry(entries, env_id)
+            if entry is None or entry.get("policy") not in policies:
+                continue
+            key = (env_id, entry["policy"])
+            if key in found:
+                raise ValueError(f"--conf-file {path} and {sources[key]} both give the {key[1]} entry of {env_id}")
+            found[key], sources[key], used = entry, path, True
+        if not used:
+            raise ValueError(
+                f"--conf-file {path} has no entry for {list(envs)} whose policy is that of a variant that runs (one "
+                f"of {sorted(policies)}; CAPS variants keep the registry's)"
+            )
+    return found
 
 
 def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
@@ -29,7 +62,8 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
     repeated = sorted({env for env in preset.envs if preset.envs.count(env) > 1})
     if repeated:
         raise ValueError(f"--envs must be distinct (each env is one set of runs), got {repeated} more than once")
-    unknown = [env for env in preset.envs if env not in known_envs(preset.algo)]
+    given = {env for env, _ in preset.conf_entries}
+    unknown = [env for env in preset.envs if env not in known_envs(preset.algo) and env not in given]
     if unknown:
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
     specs = []
@@ -38,7 +72,12 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
         merged = preset.overrides_for(env_id, overrides)
         for variant in variants:
             algo = VARIANTS[variant].algo(preset.algo)
-            settings = VARIANTS[variant].settings(preset.algo, env_id, merged, preset.n_timesteps)
+            chosen = VARIANTS[variant]
+            entry = None if chosen.caps else preset.conf_entries.get((env_id, chosen.policy))
+            # A --conf-file entry is a tuned setting: of the preset's overrides only its budget applies over it.
+            budget = {k: v for k, v in preset.overrides_for(env_id, {}).items() if k == "n_timesteps"}
+            own = merged if entry is None else {**budget, **overrides}
+            settings = chosen.settings(preset.algo, env_id, own, preset.n_timesteps, entry)
             refuse_unapplied(settings, f"the {algo} settings of {env_id} (registry and preset):")
             n_timesteps = int(settings["n_timesteps"])
             check_buildable(algo, env_id, settings)
