@@ -91,6 +91,7 @@ PARSERS = {
     "adapt": "sb3_paramact.experiments.adapt.command:build_parser",
     "export": "sb3_paramact.export.command:build_parser",
     "hyperparams": "sb3_paramact.zoo.hyperparams_command:_parser",
+    "tuned": "sb3_paramact.zoo.tuned_command:_parser",
 }
 
 
