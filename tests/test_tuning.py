@@ -382,3 +382,35 @@ def test_rl_zoo3_trains_the_tuned_entry(studies: dict[str, Study], tmp_path: Pat
     model = TD3.load(tmp_path / "logs" / "td3" / f"{ENV_ID}_1" / f"{ENV_ID}.zip", device="cpu")
     assert model.policy.head_options.k_range == tuple(entry["policy_kwargs"]["k_range"])
     assert model.lr_schedule(1.0) == pytest.approx(entry["learning_rate"])
+
+
+@pytest.mark.slow
+def test_optimize_runs_from_the_installed_wheel(tmp_path: Path) -> None:
+    """From ``pip install`` of the wheel (not the checkout): the search draws the head's values, ``tuned`` reads them."""
+    repo, wheels, site = Path(__file__).resolve().parents[1], tmp_path / "wheels", tmp_path / "site"
+    build = [sys.executable, "-m", "pip", "wheel", str(repo), "--no-deps", "-q", "-w", str(wheels)]
+    result = _run([*build, "--no-build-isolation"], tmp_path)  # offline: the venv's setuptools
+    assert result.returncode == 0, _explain(result)
+    [wheel] = wheels.glob("sb3_paramact-*.whl")
+    install = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q", "--target", str(site)]
+    result = _run([*install, str(wheel)], tmp_path)
+    assert result.returncode == 0, _explain(result)
+    conf = site / "sb3_paramact" / "hyperparams" / "td3.yml"
+    env = {**ENV, "PYTHONPATH": str(site)}
+    args = [sys.executable, "-m", "rl_zoo3.train", "--algo", "td3", "--env", ENV_ID, "--conf-file", str(conf)]
+    args += ["--gym-packages", "sb3_paramact", "--optimize", "--n-trials", "1", "--n-timesteps", "300", "--seed", "0"]
+    args += ["--sampler", "random", "--pruner", "none", "--n-evaluations", "2", "--eval-episodes", "1"]
+    args += ["--num-threads", "1", "--no-optim-plots", "--storage", str(tmp_path / "w.log"), "--study-name", "w"]
+    options: dict[str, Any] = {"cwd": tmp_path, "env": env, "capture_output": True, "text": True, "timeout": TIMEOUT}
+    run = subprocess.run([*args, "-f", str(tmp_path / "logs")], **options)
+    assert run.returncode == 0, _explain(run)
+    [trial] = optuna.load_study(study_name="w", storage=_storage(tmp_path / "w.log")).trials
+    assert set(tuning.HEAD_SPACE) <= set(trial.params)
+    tuned = [sys.executable, "-m", "sb3_paramact.cli", "tuned", str(tmp_path / "w.log"), "--algo", "td3"]
+    run = subprocess.run(
+        [*tuned, "--env", ENV_ID], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=TIMEOUT
+    )
+    assert run.returncode == 0, _explain(run)
+    assert f"over the {ENV_ID} entry of {conf}" in run.stdout  # the installed copy's file, not the checkout's
+    entry = yaml.safe_load(run.stdout)[ENV_ID]
+    assert entry["policy_kwargs"]["k_range"][1] == trial.params["k_max"]
