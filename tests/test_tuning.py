@@ -386,7 +386,7 @@ def test_rl_zoo3_trains_the_tuned_entry(studies: dict[str, Study], tmp_path: Pat
 
 @pytest.mark.slow
 def test_optimize_runs_from_the_installed_wheel(tmp_path: Path) -> None:
-    """From ``pip install`` of the wheel (not the checkout): the search draws the head's values, ``tuned`` reads them."""
+    """From the installed wheel (not the checkout): the search draws the head's values, ``tuned`` reads them."""
     repo, wheels, site = Path(__file__).resolve().parents[1], tmp_path / "wheels", tmp_path / "site"
     build = [sys.executable, "-m", "pip", "wheel", str(repo), "--no-deps", "-q", "-w", str(wheels)]
     result = _run([*build, "--no-build-isolation"], tmp_path)  # offline: the venv's setuptools
