@@ -27,6 +27,7 @@ from sb3_paramact import ClassicTanhPolicy, ParamTanhPolicy
 from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.experiments.common.options import parse_setting
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
+from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.zoo import tuning
 from sb3_paramact.zoo.tuned_command import main as tuned_main
 
@@ -414,3 +415,29 @@ def test_optimize_runs_from_the_installed_wheel(tmp_path: Path) -> None:
     assert f"over the {ENV_ID} entry of {conf}" in run.stdout  # the installed copy's file, not the checkout's
     entry = yaml.safe_load(run.stdout)[ENV_ID]
     assert entry["policy_kwargs"]["k_range"][1] == trial.params["k_max"]
+
+
+@pytest.mark.parametrize(
+    ("files", "message"),
+    [
+        ({"mlp.yml": "MlpPolicy"}, "has no entry for ['Pendulum-v1'] whose policy is that of a variant that runs"),
+        (
+            {"a.yml": "ParamTanhPolicy", "b.yml": "ParamTanhPolicy"},
+            "both give the ParamTanhPolicy entry of Pendulum-v1",
+        ),
+        ({"missing.yml": None}, "cannot be read as rl-zoo3 YAML"),
+    ],
+)
+def test_compare_refuses_a_conf_file_it_cannot_use(
+    files: dict[str, str | None], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["--preset", "quick", "--algo", "td3", "--out", str(tmp_path / "out")]
+    for name, policy in files.items():
+        if policy is not None:
+            _write_conf(tmp_path / name, policy)
+        argv += ["--conf-file", str(tmp_path / name)]
+    with pytest.raises(SystemExit) as exit_info:
+        compare_main(argv)
+    assert exit_info.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("sb3-paramact compare: error: --conf-file") and message in last

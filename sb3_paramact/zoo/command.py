@@ -9,7 +9,8 @@ with the same arguments::
     sb3-paramact zoo enjoy --algo caps_td3 --env Pendulum-v1 -f logs/
 
 (also ``python -m sb3_paramact.zoo.command train ...``). Everything else is rl-zoo3's: options, log folders
-(``logs/caps_td3/...``), ``-params`` overrides. The policy names are registered by importing this package,
+(``logs/caps_td3/...``), ``-params`` overrides, ``--optimize`` (each CAPS algorithm searches its base algorithm's
+space, with the head's: :mod:`sb3_paramact.zoo.tuning`). The policy names are registered by importing this package,
 so ``--gym-packages sb3_paramact`` is not needed here. Needs the ``zoo`` extra. The packaged YAML files
 cover ``caps_td3`` and ``caps_ddpg``; ``caps_sac`` and ``caps_tqc`` take a ``--conf-file`` of your own
 (rl-zoo3's SAC/TQC entries plus the ``caps_*`` keys).

@@ -166,7 +166,14 @@ def _header(args: argparse.Namespace, preset: Preset, command: str) -> dict[str,
             if preset.train_episode_steps
             else {}
         ),
-        **({"conf files": ", ".join(str(path) for path in args.conf_files)} if args.conf_files else {}),
+        **(
+            {
+                "conf files": ", ".join(str(path) for path in args.conf_files),
+                "overrides of the conf files' entries (the preset's stay off them)": dict(args.overrides),
+            }
+            if args.conf_files
+            else {}
+        ),
         "overrides of the registry": {**preset.overrides, **dict(args.overrides)},
         **{
             f"overrides for {env}": preset.overrides_for(env, dict(args.overrides))

@@ -28,7 +28,10 @@ def read_conf_entries(
     found: dict[tuple[str, str], dict[str, Any]] = {}
     sources: dict[tuple[str, str], Path] = {}
     for path in files:
-        entries = read_conf_file(path)
+        try:
+            entries = read_conf_file(path)
+        except ValueError as error:
+            raise ValueError(f"--conf-file {error}") from None
         used = False
         for env_id in envs:
             entry = conf_entry(entries, env_id)
