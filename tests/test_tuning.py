@@ -226,15 +226,14 @@ class Study:
 @pytest.fixture(scope="module")
 def studies(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Study]]:
     """One TD3 study per head, same seed: 2 trials of 300 steps each, models kept in the optimization log."""
-    folder = tmp_path_factory.mktemp("studies")
     found = {}
     for variant, policy in (("param", "ParamTanhPolicy"), ("classic", "ClassicTanhPolicy")):
+        folder = tmp_path_factory.mktemp(variant)  # a log folder each: rl-zoo3's report names the study by its options
         conf = _write_conf(folder / f"{variant}.yml", policy)
-        trials_folder = folder / f"trials-{variant}"
-        logs = ("--optimization-log-path", str(trials_folder))
+        logs = ("--optimization-log-path", str(folder / "trials"))
         result = _optimize(folder, conf, variant, "--pruner", "none", *logs, trials=2)
         assert result.returncode == 0, _explain(result)
-        found[variant] = Study(folder / f"{variant}.log", variant, conf, trials_folder)
+        found[variant] = Study(folder / f"{variant}.log", variant, conf, folder / "trials")
     yield found
 
 
@@ -441,3 +440,13 @@ def test_compare_refuses_a_conf_file_it_cannot_use(
     assert exit_info.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith("sb3-paramact compare: error: --conf-file") and message in last
+
+
+@pytest.mark.slow
+def test_tuned_reads_rl_zoo3s_report_as_its_storage(studies: dict[str, Study], tmp_path: Path) -> None:
+    study = studies["param"]
+    [report] = (study.storage.parent / "logs" / "td3").glob("report_*.pkl")
+    argv = ["--algo", "td3", "--env", ENV_ID, "--conf-file", str(study.conf)]
+    assert tuned_main([str(report), *argv, "--out", str(tmp_path / "from-report.yml")]) == 0
+    from_report = yaml.safe_load((tmp_path / "from-report.yml").read_text(encoding="utf-8"))
+    assert from_report == {ENV_ID: _tuned(study, tmp_path / "from-storage.yml")}

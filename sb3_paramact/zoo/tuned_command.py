@@ -81,6 +81,8 @@ def load_study(study: str, study_name: str | None) -> Any:
         names = optuna.get_all_study_names(storage=storage)
     except Exception as error:  # Optuna raises its storages' own errors (SQLAlchemy's, ...)
         raise ValueError(f"study {study!r} cannot be opened as an Optuna storage: {error}") from None
+    if not names:
+        raise ValueError(f"study {study!r} holds no study")
     if study_name is None and len(names) != 1:
         raise ValueError(f"--study-name is needed: the storage {study!r} holds the studies {names}")
     if study_name is not None and study_name not in names:
