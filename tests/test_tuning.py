@@ -30,6 +30,7 @@ from sb3_paramact.experiments.compare.command import build_parser, grid_from_arg
 from sb3_paramact.experiments.compare.command import main as compare_main
 from sb3_paramact.zoo import tuning
 from sb3_paramact.zoo.tuned_command import main as tuned_main
+from tests.blocking import run_command_without
 
 ENV_ID = "Pendulum-v1"
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
@@ -450,3 +451,19 @@ def test_tuned_reads_rl_zoo3s_report_as_its_storage(studies: dict[str, Study], t
     assert tuned_main([str(report), *argv, "--out", str(tmp_path / "from-report.yml")]) == 0
     from_report = yaml.safe_load((tmp_path / "from-report.yml").read_text(encoding="utf-8"))
     assert from_report == {ENV_ID: _tuned(study, tmp_path / "from-storage.yml")}
+
+
+def test_a_plain_import_loads_neither_rl_zoo3_nor_the_samplers() -> None:
+    code = "import sb3_paramact\nprint(sorted(m for m in sys.modules if m.split('.')[0] in ('rl_zoo3', 'optuna')))\n"
+    code += "print('sb3_paramact.zoo.tuning' in sys.modules)\n"
+    result = subprocess.run([sys.executable, "-c", "import sys\n" + code], env=ENV, capture_output=True, text=True)
+    assert result.returncode == 0, _explain(result)
+    assert result.stdout.split("\n")[:2] == ["[]", "False"]
+
+
+def test_tuned_without_the_zoo_extra_is_one_line_with_the_pip_command(tmp_path: Path) -> None:
+    result = run_command_without(["rl_zoo3"], ["tuned", "s.log", "--algo", "td3", "--env", ENV_ID], cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "sb3-paramact tuned: error: this command needs rl_zoo3: pip install 'sb3-paramact[zoo]'"
+    ]
