@@ -35,9 +35,11 @@ from tests.blocking import run_command_without
 ENV_ID = "Pendulum-v1"
 ENV = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 TIMEOUT = 120
-HEAD_ALGOS = ("ddpg", "td3", "sac", "tqc")
+#: The algorithms with head policies; rl-zoo3 has a sampler of its own for the first four (CrossQ's is this package's).
+HEAD_ALGOS = ("ddpg", "td3", "sac", "tqc", "crossq")
+ZOO_SAMPLED = HEAD_ALGOS[:4]
 #: rl-zoo3's own samplers, as ``rl_zoo3.hyperparams_opt`` defines them (the tables may hold ours by now).
-ORIGINAL = {algo: getattr(zoo_opt, f"sample_{'td3' if algo == 'ddpg' else algo}_params") for algo in HEAD_ALGOS}
+ORIGINAL = {algo: getattr(zoo_opt, f"sample_{'td3' if algo == 'ddpg' else algo}_params") for algo in ZOO_SAMPLED}
 OWN_KWARGS = {"net_arch": [8], "k_range": [0.05, 25.0], "weight_norm": True}
 """The run's own policy_kwargs (the classic head's: without k_range, which it does not take)."""
 
@@ -78,7 +80,7 @@ def _comparable(sampled: dict[str, Any]) -> dict[str, Any]:
     return {key: repr(value) if key == "action_noise" else value for key, value in sampled.items()}
 
 
-@pytest.mark.parametrize("algo", HEAD_ALGOS)
+@pytest.mark.parametrize("algo", ZOO_SAMPLED)
 def test_a_policy_without_head_gets_rl_zoo3s_sampler_exactly(algo: str) -> None:
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0), direction="maximize")
     expected = []
