@@ -229,17 +229,22 @@ def _unwrapped(function: Any) -> Any:
     return getattr(function, "__wrapped__", function) if getattr(function, _MARK, False) else function
 
 
+def _base_entry(algo: str, table: str, index: int) -> Any:
+    """``algo``'s base algorithm's entry of rl-zoo3's ``table`` (unwrapped), else this package's own space's."""
+    base = base_algorithm(algo)
+    entries = getattr(importlib.import_module(_TABLES), table)
+    found = _unwrapped(entries.get(base)) or OWN_SPACES.get(base, (None, None))[index]
+    if found is None:
+        raise ValueError(f"{algo} has no search space; known: {sorted({*entries, *OWN_SPACES})}")
+    return found
+
+
 def base_sampler(algo: str) -> Sampler:
     """rl-zoo3's sampler of ``algo``'s base algorithm, or this package's (CrossQ).
 
     :raises ValueError: for an algorithm with neither
     """
-    base = base_algorithm(algo)
-    tables = importlib.import_module(_TABLES)
-    found = _unwrapped(tables.HYPERPARAMS_SAMPLER.get(base)) or OWN_SPACES.get(base, (None, None))[0]
-    if found is None:
-        raise ValueError(f"{algo} has no search space; known: {sorted({*tables.HYPERPARAMS_SAMPLER, *OWN_SPACES})}")
-    return found  # type: ignore[no-any-return]
+    return _base_entry(algo, "HYPERPARAMS_SAMPLER", 0)  # type: ignore[no-any-return]
 
 
 def base_converter(algo: str) -> Converter:
@@ -247,12 +252,7 @@ def base_converter(algo: str) -> Converter:
 
     :raises ValueError: for an algorithm with neither
     """
-    base = base_algorithm(algo)
-    tables = importlib.import_module(_TABLES)
-    found = _unwrapped(tables.HYPERPARAMS_CONVERTER.get(base)) or OWN_SPACES.get(base, (None, None))[1]
-    if found is None:
-        raise ValueError(f"{algo} has no search space; known: {sorted({*tables.HYPERPARAMS_CONVERTER, *OWN_SPACES})}")
-    return found  # type: ignore[no-any-return]
+    return _base_entry(algo, "HYPERPARAMS_CONVERTER", 1)  # type: ignore[no-any-return]
 
 
 def run_settings(trial: optuna.Trial) -> dict[str, Any]:
