@@ -12,11 +12,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": (
         "sb3_paramact.experiments.compare.command",
         "train actor variants (the paper's head, its baseline, MlpPolicy, CAPS) side by side with DDPG, TD3, "
-        "SAC or TQC and report the paper's tables",
+        "SAC, TQC or CrossQ and report the paper's tables",
     ),
     "adapt": (
         "sb3_paramact.experiments.adapt.command",
-        "change the actuators of a trained DDPG, TD3, SAC or TQC model and measure how each variant adapts",
+        "change the actuators of a trained DDPG, TD3, SAC, TQC or CrossQ model and measure how each variant adapts",
     ),
     "export": (
         "sb3_paramact.export.command",

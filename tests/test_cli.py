@@ -97,7 +97,7 @@ def test_help_texts_and_the_compare_page_name_every_algorithm_a_command_takes() 
     zoo_line = next(line for line in cli._usage().splitlines() if line.strip().startswith("zoo"))
     assert all(name in zoo_line for name in zoo_caps_algos())
     description = adapt_command.build_parser().description or ""
-    assert all(algo.upper() in description for algo in adapt_command.BASE_ALGOS)
+    assert all(algo in description.lower() for algo in adapt_command.BASE_ALGOS)  # "CrossQ" is no upper case
     readme = (Path(__file__).resolve().parents[1] / "docs" / "compare.md").read_text(encoding="utf-8")
     algo_row = next(line for line in readme.splitlines() if line.startswith("| `--envs`, `--algo`"))
     assert all(f"`{algo}`" in algo_row for algo in KNOWN_ALGOS)

@@ -69,8 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
         prog="sb3-paramact adapt",
         description=(
-            "Change the actuators of a trained DDPG, TD3, SAC or TQC model (e.g. --gain 0.5) and measure the test "
-            "reward before, right after, and while adapting by head-only fine-tuning, full fine-tuning or not at all."
+            "Change the actuators of a trained DDPG, TD3, SAC, TQC or CrossQ model (e.g. --gain 0.5) and measure the "
+            "test reward before, right after, and while adapting by head-only fine-tuning, full fine-tuning or not at "
+            "all."
         ),
         epilog="presets: " + "; ".join(f"{name}: {preset.description}" for name, preset in PRESETS.items()),
     )
