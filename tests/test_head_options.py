@@ -6,7 +6,7 @@ import dataclasses
 from typing import Any
 
 import pytest
-from sb3_contrib import TQC
+from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import DDPG, SAC, TD3
 
 import sb3_paramact.heads.options
@@ -14,7 +14,7 @@ from sb3_paramact import CAPSSAC, CAPSTD3, HeadOptions
 from sb3_paramact.sac.policies import StochasticParamTanhActor
 from sb3_paramact.td3.policies import ClassicTanhActor
 
-ALGOS = [DDPG, TD3, SAC, TQC, CAPSTD3, CAPSSAC]
+ALGOS = [DDPG, TD3, SAC, TQC, CrossQ, CAPSTD3, CAPSSAC]
 PARAM = {"k_range": [0.2, 9], "k_init": 2, "branch_from": "features", "squash": "sigmoid", "weight_norm": True}
 
 
