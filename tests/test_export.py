@@ -563,7 +563,7 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture
     model = TD3("ParamTanhPolicy", BoundsEnv(LOW, HIGH), policy_kwargs=dict(net_arch=[8]))
     model.save(tmp_path / "m.zip")
     code = cli_main(["export", str(tmp_path / "m.zip"), "--format", "onnx", "--out", "a.onnx", "--algo", "ppo"])
-    assert code == 1 and "algo must be one of ['ddpg', 'sac', 'td3', 'tqc']" in capsys.readouterr().err
+    assert code == 1 and "algo must be one of ['crossq', 'ddpg', 'sac', 'td3', 'tqc']" in capsys.readouterr().err
 
 
 def test_cli_bad_arguments_give_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
