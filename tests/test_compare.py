@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stable_baselines3 import DDPG
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_paramact.experiments.common.backends import GridResult, run_tasks
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args, main
+from sb3_paramact.experiments.compare.engines import engine_table
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.worker import CompareTask, execute_task
 
@@ -450,3 +452,49 @@ def test_runs_made_before_the_training_regime_option_keep_their_ids() -> None:
         for path in sorted(committed.glob("*.json"))[:4]:
             record = json.loads(path.read_text())
             assert RunSpec(**record["config"]).run_id == record["run_id"]
+
+
+def test_the_stacked_engine_trains_a_cell_s_seeds_together_into_ordinary_runs(tmp_path: Path) -> None:
+    out = tmp_path / "stacked"
+    args = [*TINY, "--variants", "param", "--seeds", "3", "--workers", "1", "--out", str(out)]
+    assert main([*args, "--engine", "stacked"]) == 0
+    records = [json.loads(path.read_text()) for path in _records(out)]
+    assert len(records) == 3
+    sb3_ids = {spec.run_id for spec in grid_from_args(build_parser().parse_args(args))[1]}
+    for record in records:
+        assert record["config"]["engine"] == "stacked"
+        assert record["engine"]["name"] == "stacked" and record["engine"]["seeds"] == [0, 1, 2]
+        assert record["run_id"] not in sb3_ids  # the engine is part of what a run is: never pooled with sb3 runs
+        model = DDPG.load(out / "runs" / record["run_id"] / "best_model.zip", device="cpu")  # an ordinary SB3 file
+        assert type(model.policy).__name__ == "ParamTanhPolicy"
+    assert "stacked: each cell's seeds trained together" in (out / "report.md").read_text()
+    # The same seed under SB3's learn: the engine's first evaluations are the same numbers, up to rounding.
+    sb3_out = tmp_path / "sb3"
+    assert main([*TINY, "--variants", "param", "--seeds", "2", "--workers", "1", "--out", str(sb3_out)]) == 0
+    [alone] = [json.loads(path.read_text()) for path in _records(sb3_out) if "seed0" in path.name]
+    [stacked] = [r for r in records if r["config"]["seed"] == 0]
+    assert [c["mean"] for c in stacked["curve"]][:2] == pytest.approx([c["mean"] for c in alone["curve"]][:2], rel=1e-3)
+    assert main([*args, "--engine", "stacked"]) == 0  # resumes: nothing left to train
+    assert len(_records(out)) == 3
+    table = engine_table(out, sb3_out)  # the two engines' per-seed scores, as two samples
+    assert "| `Pendulum-v1` ddpg param | stacked vs sb3 | test reward | " in table and "(n=3)" in table
+    with pytest.raises(ValueError, match="no records"):
+        engine_table(out, tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--algo", "sac"], "--engine stacked trains"),
+        (["--variants", "param-caps"], "--engine stacked trains"),
+        (["--set", "policy_kwargs={net_arch: [8], weight_norm: true}"], "weight_norm"),
+    ],
+)
+def test_the_stacked_engine_refuses_what_it_cannot_train_before_training(
+    extra: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main([*TINY, "--engine", "stacked", *extra, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out" / "records").exists()

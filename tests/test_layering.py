@@ -9,9 +9,11 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "sb3_paramact"
 #: Lowest first; a part may import the parts before it. ``tqc`` and ``caps`` build on ``sac`` and ``td3``, ``crossq``
-#: on ``heads``; ``algorithms`` names the families' policies by string, imported when asked for.
+#: on ``heads``, ``stacked`` (many seeds in one process) on ``td3``; ``algorithms`` names the families' policies by
+#: string, imported when asked for.
 ORDER: tuple[str, ...] = (
-    "_moved", "heads", "td3", "sac", "tqc", "crossq", "algorithms", "common", "caps", "zoo", "export", "experiments",
+    "_moved", "heads", "td3", "sac", "tqc", "crossq", "algorithms", "common", "caps", "zoo", "export", "stacked",
+    "experiments",
     "cli",
 )  # fmt: skip
 #: Parts that import the package root: it registers the policy names, which loading a file needs.

@@ -194,12 +194,20 @@ class ParamTanh(nn.Module):
         else:
             branches = self.branches(branch_input)
         k_logit, x0 = branches.chunk(2, dim=-1)
-        return th.addcmul(self._k_min, th.sigmoid(k_logit), self._k_span), x0
+        return self.bounded_slope(k_logit), x0
+
+    def bounded_slope(self, k_logit: th.Tensor) -> th.Tensor:
+        """The slope ``k = k_min + (k_max - k_min) * sigmoid(k_logit)`` of the ``k`` branch's output."""
+        return th.addcmul(self._k_min, th.sigmoid(k_logit), self._k_span)
+
+    def squash_with(self, x: th.Tensor, k: th.Tensor, x0: th.Tensor) -> th.Tensor:
+        """The head's squash (``squash``) of ``x`` with slope ``k`` and shift ``x0``."""
+        return self._squash_fn(x, k, x0)
 
     def forward(self, x: th.Tensor, branch_input: th.Tensor | None = None) -> th.Tensor:
         """Squash the pre-action ``x``; ``branch_input`` defaults to ``x``."""
         k, x0 = self.activation_parameters(x if branch_input is None else branch_input)
-        return self._squash_fn(x, k, x0)
+        return self.squash_with(x, k, x0)
 
     @staticmethod
     def split_layout_1(packed: th.Tensor) -> dict[str, th.Tensor]:

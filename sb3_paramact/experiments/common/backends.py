@@ -1,9 +1,11 @@
 """Running a grid of tasks: in this process, on a local process pool, or on Ray; with resumption and progress.
 
 A task is any picklable object with a ``run_id`` and a ``total_steps``; ``execute(task, reporter)`` runs
-it in a worker and returns a :class:`RunOutput` (it must not raise). Workers hand back their files as
-bytes, so the same code serves Ray workers that do not share the driver's disk. Only the driver writes to
-the output folder, each file atomically and the run's record last (see :class:`RunStore`), so a kill at
+it in a worker and returns a :class:`RunOutput` (it must not raise). A group task (:class:`GroupTask`: several
+runs trained together in one worker, such as the seeds of the stacked engine) is made by ``run_tasks``'s
+``group`` from the runs still to do; each member is claimed and recorded as a run of its own. Workers hand
+back their files as bytes, so the same code serves Ray workers that do not share the driver's disk. Only the
+driver writes to the output folder, each file atomically and the run's record last (see :class:`RunStore`), so a kill at
 any moment leaves no half-written result, and a run counts as finished exactly when its record verifies.
 Each run is claimed before it starts (:mod:`~sb3_paramact.experiments.common.claiming`), so processes
 on one folder split its grid; local workers end with their driver (:mod:`~.pool`), and runs keep their
@@ -60,9 +62,31 @@ class RunOutput:
     record: dict[str, Any] | None
     files: dict[str, bytes] = field(default_factory=dict)
     error: str | None = None
+    #: A group task's outputs, one per member (then this output's own record and files are empty).
+    parts: list[RunOutput] = field(default_factory=list)
 
 
 Execute = Callable[[Any, StepReporter], RunOutput]
+
+
+class GroupTask(Protocol):
+    """Several tasks run together by one ``execute`` call, which returns one :attr:`RunOutput.parts` per member.
+
+    ``run_id`` and ``total_steps`` are the first member's (the claim and the progress of each member are its own).
+    """
+
+    @property
+    def members(self) -> Sequence[Task]: ...
+
+    @property
+    def run_id(self) -> str: ...
+
+    @property
+    def total_steps(self) -> int: ...
+
+    def of(self, members: Sequence[Any]) -> GroupTask:
+        """The same group with only ``members`` (those this process could claim)."""
+        ...
 
 
 class BackendUnavailable(RuntimeError):
@@ -139,7 +163,7 @@ def safe_execute(execute: Execute, task: Any, sink: StepSink | None) -> RunOutpu
     th.set_num_threads(1)
     try:
         return execute(task, StepReporter(sink, task.run_id))
-    except Exception:
+    except Exception:  # a group's failure is each member's: the driver's schedule knows the members
         return RunOutput(task.run_id, None, error=traceback.format_exc())
 
 
@@ -271,6 +295,7 @@ def run_tasks(
     ray_address: str | None = None,
     stream: TextIO = sys.stderr,
     on_output: Callable[[RunOutput], str] | None = None,
+    group: Callable[[list[Any]], list[Any]] | None = None,
 ) -> GridResult:
     """Execute every task without a verified record in ``store``; the others are reused.
 
@@ -283,6 +308,8 @@ def run_tasks(
     :param ray_address: Address of a Ray cluster; None starts a local Ray instance
     :param stream: Where progress goes
     :param on_output: Returns the line printed for each finished run
+    :param group: Makes the tasks still to do into the tasks to hand out, some of them :class:`GroupTask`
+        (``execute`` must then take both kinds)
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -293,7 +320,7 @@ def run_tasks(
     progress.steps = {task.run_id: int(task.total_steps) for task in todo}
     progress.message(f"{len(todo)} runs to do, {len(result.skipped)} already finished in {store.root}")
     _single_threaded_env()
-    schedule = Schedule(todo, store, progress, result.skipped)
+    schedule = Schedule(group(todo) if group else todo, store, progress, result.skipped)
     errors = store.root / "errors"
     try:
         with interruptible():
@@ -306,8 +333,9 @@ def run_tasks(
                     outputs = run_pool(schedule.next, execute, workers, progress, REFRESH_SECONDS)
                 with contextlib.closing(outputs):
                     for output in outputs:
-                        _keep(output, store, errors, result, progress, on_output)
-                        schedule.release(output.run_id)
+                        for part in schedule.parts(output):
+                            _keep(part, store, errors, result, progress, on_output)
+                            schedule.release(part.run_id)
                 if not schedule.wait_elsewhere(REFRESH_SECONDS):
                     break
     finally:

@@ -34,30 +34,61 @@ class Schedule:
         self.elsewhere: list[Any] = []
         self.held: dict[str, FileLock] = {}
         self.note = owner_note()
+        #: A handed-out group's run id -> its members' run ids (a group that fails fails for each member).
+        self.groups: dict[str, list[str]] = {}
 
     def _path(self, run_id: str) -> Any:
         self.store.path(run_id)  # checks the id
         return self.claims_dir / f"{run_id}.lock"
 
+    def _claim_group(self, group: Any) -> Any | None:
+        """Claim each member of ``group``; the group of those claimed (None if none), the others set aside."""
+        claimed = []
+        for member in group.members:
+            if self._claim(member):
+                claimed.append(member)
+        if not claimed:
+            return None
+        part = group.of(claimed)
+        self.groups[part.run_id] = [member.run_id for member in claimed]
+        return part
+
+    def _claim(self, task: Any) -> bool:
+        """Claim ``task``: True if this process now holds it; else it is set aside or was done meanwhile."""
+        path = self._path(task.run_id)
+        try:
+            lock = try_lock(path, self.note)
+        except OSError as error:
+            raise WriteFailed(error.errno, error.strerror or str(error), str(path)) from error
+        if lock is None:
+            self.elsewhere.append(task)
+            return False
+        if self.store.is_done(task.run_id):  # finished by another process since we looked
+            lock.release()
+            self.reused.append(task.run_id)
+            self.progress.steps.pop(task.run_id, None)
+            return False
+        self.held[task.run_id] = lock
+        return True
+
+    def parts(self, output: Any) -> list[Any]:
+        """The per-run outputs in ``output``: a group's parts, a failed group's error for each member, or itself."""
+        members = self.groups.pop(output.run_id, None)
+        if output.parts or members is None:
+            return list(output.parts) or [output]
+        return [type(output)(run_id, None, error=output.error) for run_id in members]
+
     def next(self) -> Any | None:
         """Claim and return the next task to run; None when every remaining one is done or held elsewhere."""
         while self.waiting:
             task = self.waiting.pop(0)
-            path = self._path(task.run_id)
-            try:
-                lock = try_lock(path, self.note)
-            except OSError as error:
-                raise WriteFailed(error.errno, error.strerror or str(error), str(path)) from error
-            if lock is None:
-                self.elsewhere.append(task)
+            if hasattr(task, "members"):
+                group = self._claim_group(task)
+                if group is not None:
+                    return group
                 continue
-            if self.store.is_done(task.run_id):  # finished by another process since we looked
-                lock.release()
-                self.reused.append(task.run_id)
-                self.progress.steps.pop(task.run_id, None)
-                continue
-            self.held[task.run_id] = lock
-            return task
+            if self._claim(task):
+                return task
         return None
 
     def release(self, run_id: str) -> None:

@@ -23,6 +23,8 @@ class Preset:
         protocol), the env's time limit in ``adapt`` (1000 for an env without one)
     :param train_episode_steps: Cap on each *training* episode, a time limit (SB3 bootstraps through the
         cut, it is not a terminal state); None: the env's own limit. The paper trains with 200-step episodes.
+    :param engine: What trains the runs (``compare``): ``"sb3"``, SB3's ``learn`` one seed at a time, or
+        ``"stacked"``, the seeds of each cell together (:mod:`sb3_paramact.stacked`)
     :param overrides: Registry settings replaced for every env (e.g. a smaller network)
     :param env_overrides: Env id -> registry settings replaced for that env only (over ``overrides``),
         e.g. a per-task budget ``{"n_timesteps": 200_000}``
@@ -53,6 +55,7 @@ class Preset:
     eval_episodes: int = 5
     max_steps: int | None = 500
     train_episode_steps: int | None = None
+    engine: str = "sb3"
     overrides: dict[str, Any] = field(default_factory=dict)
     env_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     trials: int = 20

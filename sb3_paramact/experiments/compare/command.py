@@ -28,7 +28,7 @@ from sb3_paramact.experiments.common.records import open_compare_store as open_s
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
 from sb3_paramact.experiments.compare.presets import PRESETS
-from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.experiments.compare.spec import ENGINES, RunSpec
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
@@ -66,6 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
         "keep --max-steps (default: the preset's, else the env's own limit)",
     )
     parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        help="what trains the runs: sb3 (SB3's learn, one seed per worker; the default) or stacked (each cell's "
+        "seeds together in one worker, DDPG/TD3 only: docs/stacked-seeds.md); runs of the two engines have "
+        "different ids, so a report never pools them",
+    )
+    parser.add_argument(
         "--bootstrap-reps",
         type=positive_int("--bootstrap-reps"),
         help="Monte-Carlo bootstrap repetitions (default: enumerated exactly where the seeds are few, else 50000)",
@@ -100,6 +107,7 @@ PRESET_OPTIONS: tuple[str, ...] = (
     "eval_freq",
     "eval_episodes",
     "train_episode_steps",
+    "engine",
 )
 
 
@@ -164,6 +172,11 @@ def _header(args: argparse.Namespace, preset: Preset, command: str) -> dict[str,
         **(
             {"training episodes": f"cut at {preset.train_episode_steps} steps (a time limit)"}
             if preset.train_episode_steps
+            else {}
+        ),
+        **(
+            {"engine": f"{preset.engine}: each cell's seeds trained together in one process (docs/stacked-seeds.md)"}
+            if preset.engine != "sb3"
             else {}
         ),
         **(
@@ -256,6 +269,7 @@ def _run(
     from sb3_paramact.experiments.common.backends import run_tasks
     from sb3_paramact.experiments.common.locks import holding
     from sb3_paramact.experiments.compare.report import write_report
+    from sb3_paramact.experiments.compare.stacked_worker import execute_stacked, group_cells
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
 
     given = sys.argv[1:] if argv is None else argv
@@ -265,15 +279,17 @@ def _run(
     failed: dict[str, str] = {}
 
     def run(todo: list[RunSpec]) -> str:
+        stacked = preset.engine == "stacked"
         result = run_tasks(
             [CompareTask(spec, command, invocation) for spec in todo],
-            execute_task,
+            execute_stacked if stacked else execute_task,
             store,
             label="compare",
             workers=args.workers or os.cpu_count() or 1,
             backend=args.backend,
             ray_address=args.ray_address,
             on_output=finished_line,
+            group=group_cells if stacked else None,  # type: ignore[arg-type]
         )
         failed.update(result.failed)
         return summary_counts(result.finished, result.skipped, list(result.failed))

@@ -8,7 +8,8 @@ from typing import Any
 from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
-from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.experiments.compare.spec import ENGINES, RunSpec
+from sb3_paramact.experiments.compare.stacked_worker import check_stacked_cell
 from sb3_paramact.zoo.building import check_buildable
 from sb3_paramact.zoo.registry import conf_entry, known_envs, read_conf_file
 from sb3_paramact.zoo.settings import refuse_unapplied
@@ -62,6 +63,8 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
             f"--max-steps must be at least {MIN_STEPS}: the smoothness of a test episode compares consecutive "
             f"actions; got {preset.max_steps}"
         )
+    if preset.engine not in ENGINES:
+        raise ValueError(f"--engine must be one of {list(ENGINES)}, got {preset.engine!r}")
     repeated = sorted({env for env in preset.envs if preset.envs.count(env) > 1})
     if repeated:
         raise ValueError(f"--envs must be distinct (each env is one set of runs), got {repeated} more than once")
@@ -100,6 +103,9 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
                         episodes=preset.episodes,
                         max_steps=int(preset.max_steps or 500),
                         train_episode_steps=preset.train_episode_steps,
+                        engine=preset.engine,
                     )
                 )
+            if preset.engine != "sb3" and preset.seeds:
+                check_stacked_cell(specs[-1])
     return specs

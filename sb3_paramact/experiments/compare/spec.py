@@ -9,6 +9,9 @@ from typing import Any
 
 from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE, TEST_SEED_BASE
 
+#: What trains a grid's runs: SB3's ``learn`` (one seed per process), or the stacked engine (a cell's seeds together).
+ENGINES: tuple[str, ...] = ("sb3", "stacked")
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -27,6 +30,9 @@ class RunSpec:
     :param max_steps: Cap on every evaluation and test episode's length
     :param train_episode_steps: Cap on every training episode's length (a time limit), or None for the env's
         own; unset, it is left out of :meth:`to_dict`, so the runs made before it existed keep their ids
+    :param engine: What trains it (:data:`ENGINES`): ``"sb3"`` (SB3's ``learn``, one seed per process) or
+        ``"stacked"`` (the seeds of a cell together, :mod:`sb3_paramact.stacked`); ``"sb3"`` is left out of
+        :meth:`to_dict`, so the runs made before the engines existed keep their ids
     """
 
     env_id: str
@@ -41,12 +47,22 @@ class RunSpec:
     episodes: int
     max_steps: int
     train_episode_steps: int | None = None
+    engine: str = "sb3"
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
         if data["train_episode_steps"] is None:
             del data["train_episode_steps"]
+        if data["engine"] == "sb3":
+            del data["engine"]
         return data
+
+    @property
+    def cell(self) -> str:
+        """Everything but the seed: the runs of one cell differ only in their seeds (a stacked engine's group)."""
+        data = self.to_dict()
+        del data["seed"]
+        return json.dumps(data, sort_keys=True, default=str)
 
     @property
     def config_hash(self) -> str:

@@ -200,8 +200,28 @@ def _execute(
     callbacks = CallbackList([*build_callbacks(spec.settings), checkpoint, steps])
     model.learn(spec.n_timesteps, callback=callbacks, tb_log_name=run_id)
     train_seconds = time.time() - start
+    return finish_run(spec, work, checkpoint, train_seconds, start, {"command": command, "invocation": invocation})
 
-    best = ALGO_CLASSES[spec.algo].load(best_path, device="cpu")
+
+def finish_run(
+    spec: RunSpec,
+    work: Path,
+    checkpoint: BestCheckpointCallback,
+    train_seconds: float,
+    start: float,
+    extra: dict[str, Any],
+) -> RunOutput:
+    """Test and trace a trained run's best checkpoint and make its record and files.
+
+    :param spec: The run
+    :param work: Its folder: the checkpoint is ``checkpoint.save_path``, TensorBoard logs under ``tb``
+    :param checkpoint: The callback that selected the best checkpoint
+    :param train_seconds: Seconds its training took (its share, for runs trained together)
+    :param start: When its training started (``time.time()``)
+    :param extra: More entries of the record's result (the command line, the engine)
+    """
+    run_id = spec.run_id
+    best = ALGO_CLASSES[spec.algo].load(checkpoint.save_path, device="cpu")
     results = evaluate_episodes(
         best,
         spec.env_id,
@@ -215,7 +235,7 @@ def _execute(
     np.savez_compressed(buffer, **trace)  # type: ignore[arg-type]
     files = {f"runs/{run_id}/trace.npz": buffer.getvalue()}
     # The model is an artifact: the results do not need it, and a checkout may leave large ones out of git.
-    artifacts = {f"runs/{run_id}/best_model.zip": best_path.read_bytes()}
+    artifacts = {f"runs/{run_id}/best_model.zip": checkpoint.save_path.read_bytes()}
     result = {
         "policy_class": type(best.policy).__name__,
         "train_seconds": train_seconds,
@@ -226,8 +246,7 @@ def _execute(
         "test_mean_reward": float(np.mean([e["reward"] for e in episodes])),
         "episodes": episodes,
         "pid": os.getpid(),
-        "command": command,
-        "invocation": invocation,
+        **extra,
     }
     record = make_record(
         RECORD_KIND, run_id, spec.to_dict(), result, files, library_versions(), machine_info(), artifacts

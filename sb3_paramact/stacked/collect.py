@@ -1,0 +1,165 @@
+"""SB3's ``collect_rollouts`` for N seeds at once, with one stacked forward pass for all their actions.
+
+SB3's loop acts for one model at a time (``predict``: a forward pass of one observation); here the actions of
+all seeds past their warm-up come from one pass of the stacked actor, and everything after the forward pass
+is SB3's own code per model: action scaling, exploration noise, ``env.step``, the callbacks (with the locals
+that SB3's loop gives them), the info buffer, ``_store_transition``, progress, episode counting and the log
+dumps, in SB3 2.x's order. ``StackedEngine(batched_actions=False)`` calls SB3's ``collect_rollouts`` instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import TD3
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_paramact.stacked.modules import StackedModule, actor_forward
+from sb3_paramact.stacked.streams import SeedStreams
+
+
+def stacked_actions(models: Sequence[TD3], actor: StackedModule) -> np.ndarray:
+    """Every model's deterministic action for its last observation, as ``predict`` returns it: ``(N, 1, *shape)``.
+
+    The actions are in the action space's units (unscaled from the actor's [-1, 1], or clipped to the bounds
+    for an actor without a squash), each in its model's own ``float32``.
+    """
+    obs = th.as_tensor(np.stack([m._last_obs for m in models]))  # type: ignore[misc]
+    with th.no_grad():
+        raw = actor_forward(actor.template, actor.params, obs).cpu().numpy()
+    shape = models[0].action_space.shape
+    actions = []
+    for model, action in zip(models, raw, strict=True):
+        action = action.reshape((-1, *shape))  # type: ignore[misc]
+        if model.policy.squash_output:
+            actions.append(model.policy.unscale_action(action))
+        else:
+            space = model.action_space
+            assert isinstance(space, spaces.Box)
+            actions.append(np.clip(action, space.low, space.high))
+    return np.stack(actions)
+
+
+def _policy_action(model: TD3, unscaled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_sample_action`` after its ``predict``: scale to [-1, 1], add the exploration noise, unscale."""
+    scaled = model.policy.scale_action(unscaled)
+    if model.action_noise is not None:
+        scaled = np.clip(scaled + model.action_noise(), -1, 1)
+    return model.policy.unscale_action(scaled), scaled
+
+
+class Rollout:
+    """One model's ``collect_rollouts`` call, advanced a step at a time.
+
+    :param model: The model
+    :param callback: Its callback (as ``_setup_learn`` made it)
+    :param log_interval: Episodes between two log dumps
+    """
+
+    def __init__(self, model: TD3, callback: BaseCallback, log_interval: int | None) -> None:
+        self.model, self.callback, self.log_interval = model, callback, log_interval
+        self.num_collected_steps = 0
+        self.num_collected_episodes = 0
+        self.continue_training = True
+        callback.on_rollout_start()
+
+    def acts_with_policy(self) -> bool:
+        """Whether this step's action comes from the actor (past the warm-up), as in ``_sample_action``."""
+        return self.model.num_timesteps >= self.model.learning_starts
+
+    def step(self, unscaled: np.ndarray | None) -> bool:
+        """One step of SB3's loop; ``unscaled`` is the actor's action (None in the warm-up). False: stop training."""
+        model = self.model
+        env, callback, replay_buffer, action_noise = model.env, self.callback, model.replay_buffer, model.action_noise
+        assert env is not None and replay_buffer is not None
+        if unscaled is None:
+            actions, buffer_actions = model._sample_action(model.learning_starts, action_noise, env.num_envs)
+        else:
+            actions, buffer_actions = _policy_action(model, unscaled)
+        new_obs, rewards, dones, infos = env.step(actions)
+        model.num_timesteps += env.num_envs
+        self.num_collected_steps += 1
+        callback.update_locals(  # the locals SB3's collect_rollouts gives its callbacks at this point
+            {
+                "self": model,
+                "env": env,
+                "callback": callback,
+                "train_freq": model.train_freq,
+                "replay_buffer": replay_buffer,
+                "action_noise": action_noise,
+                "learning_starts": model.learning_starts,
+                "log_interval": self.log_interval,
+                "num_collected_steps": self.num_collected_steps,
+                "num_collected_episodes": self.num_collected_episodes,
+                "continue_training": self.continue_training,
+                "actions": actions,
+                "buffer_actions": buffer_actions,
+                "new_obs": new_obs,
+                "rewards": rewards,
+                "dones": dones,
+                "infos": infos,
+            }
+        )
+        if not callback.on_step():
+            self.continue_training = False
+            return False
+        model._update_info_buffer(infos, dones)
+        model._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+        model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
+        model._on_step()
+        for done in dones:
+            if done:
+                self.num_collected_episodes += 1
+                model._episode_num += 1
+                if action_noise is not None:
+                    action_noise.reset()
+                if self.log_interval is not None and model._episode_num % self.log_interval == 0:
+                    model.dump_logs()
+        return True
+
+    def end(self) -> None:
+        """The end of the rollout (not reached when a callback stopped training, as in SB3)."""
+        self.callback.on_rollout_end()
+
+
+def collect(
+    models: Sequence[TD3],
+    seeds: Sequence[int],
+    streams: SeedStreams,
+    callbacks: Sequence[BaseCallback],
+    actor: StackedModule,
+    log_interval: int | None,
+) -> set[int]:
+    """One ``collect_rollouts`` (``train_freq`` steps) of every model; returns the seeds whose callback stopped.
+
+    :param models: The models, in the stack's order
+    :param seeds: Their indices in ``streams``
+    :param streams: The seeds' random streams
+    :param callbacks: Their callbacks
+    :param actor: The stacked actor of exactly these models
+    :param log_interval: Episodes between two log dumps
+    """
+    rollouts: list[Rollout | None] = []
+    for model, i, callback in zip(models, seeds, callbacks, strict=True):
+        with streams.active(i):
+            rollouts.append(Rollout(model, callback, log_interval))
+    stopped: set[int] = set()
+    for _ in range(models[0].train_freq.frequency):  # type: ignore[union-attr]
+        acting = [r is not None and r.acts_with_policy() for r in rollouts]
+        actions = stacked_actions(models, actor) if any(acting) else None
+        for j, (rollout, i) in enumerate(zip(rollouts, seeds, strict=True)):
+            if rollout is None:
+                continue
+            with streams.active(i):
+                going = rollout.step(actions[j] if actions is not None and acting[j] else None)
+            if not going:
+                stopped.add(i)
+                rollouts[j] = None
+    for rollout, i in zip(rollouts, seeds, strict=True):
+        if rollout is not None:
+            with streams.active(i):
+                rollout.end()
+    return stopped

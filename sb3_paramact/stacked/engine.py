@@ -1,0 +1,163 @@
+"""Train N seeds of one TD3/DDPG setting together: SB3's own data collection per seed, one stacked update.
+
+Each seed is an ordinary SB3 model with its own environment, replay buffer, action noise, logger and callbacks,
+built as SB3 builds it (``seed=s``). :class:`StackedEngine` runs SB3's ``learn`` loop for all of them at once:
+each model collects its ``train_freq`` steps with SB3's ``collect_rollouts`` (its callbacks run there, so they
+evaluate, log and save as they do under ``learn``), then one :class:`~sb3_paramact.stacked.update.StackedTD3`
+update trains every seed, and the new weights go back into the models. Every piece of work of seed ``s`` runs
+with seed ``s``'s global random streams (:class:`~sb3_paramact.stacked.streams.SeedStreams`).
+
+Callbacks may read, change and save the models, as under ``learn``: the update starts from the models' weights
+and ``requires_grad`` flags (a lock schedule) and writes its results back into them. The actions of a rollout of
+several steps (``train_freq`` > 1) come from the weights at its start.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from stable_baselines3 import TD3
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from sb3_paramact.stacked.collect import collect
+from sb3_paramact.stacked.streams import SeedStreams
+from sb3_paramact.stacked.update import StackedTD3, check_models
+
+#: The name of this engine in ``compare``'s records; SB3's one-seed-per-process training is ``"sb3"``.
+ENGINE_NAME = "stacked"
+
+
+class StackedEngine:
+    """N TD3/DDPG models that train together; each ends as ``learn`` would leave it, up to float32 rounding.
+
+    Make one with :meth:`build`, which builds each model and keeps the random streams its seeding left (building
+    the next model reseeds the global generators, so models built elsewhere have lost theirs).
+
+    :param models: The models, in seed order
+    :param streams: Their random streams, ``streams`` index ``i`` for ``models[i]``
+    :param batched_actions: Act for all seeds with one pass of the stacked actor
+        (:mod:`~sb3_paramact.stacked.collect`); False runs SB3's own ``collect_rollouts`` per model
+    """
+
+    def __init__(self, models: Sequence[TD3], streams: SeedStreams, batched_actions: bool = True) -> None:
+        check_models(models)
+        if len(streams) != len(models):
+            raise ValueError(f"streams holds {len(streams)} seeds for {len(models)} models")
+        self.models = list(models)
+        self.streams = streams
+        self.batched_actions = batched_actions
+
+    @classmethod
+    def build(
+        cls, make_model: Callable[[int], TD3], seeds: Sequence[int], batched_actions: bool = True
+    ) -> StackedEngine:
+        """Build ``make_model(seed)`` for each seed, keeping each one's random streams as its build left them.
+
+        :param make_model: Builds the model of a seed, e.g. ``lambda s: DDPG("ParamTanhPolicy", env_id, seed=s)``
+        :param seeds: The seeds, distinct
+        :param batched_actions: As in the constructor
+        :raises ValueError: if ``seeds`` is empty or repeats a seed
+        """
+        seeds = list(seeds)
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must be one or more distinct seeds, got {seeds!r}")
+        streams = SeedStreams()
+        models = []
+        with SeedStreams.kept():  # the caller's streams are as they were afterwards
+            for seed in seeds:
+                models.append(make_model(seed))
+                streams.capture()
+        return cls(models, streams, batched_actions)
+
+    def learn(
+        self,
+        total_timesteps: int,
+        callbacks: Sequence[MaybeCallback] | None = None,
+        log_interval: int = 4,
+        tb_log_name: str | Sequence[str] = "run",
+        reset_num_timesteps: bool = True,
+    ) -> list[TD3]:
+        """``model.learn(total_timesteps, callbacks[i], ...)`` for every model, together; returns the models.
+
+        :param total_timesteps: Steps per seed
+        :param callbacks: One callback (or list, or None) per model
+        :param log_interval: Episodes between two log dumps, as in ``learn``
+        :param tb_log_name: TensorBoard run name, as in ``learn``, or one per model
+        :param reset_num_timesteps: As in ``learn``
+        :raises ValueError: if ``callbacks`` does not hold one entry per model
+        """
+        n = len(self.models)
+        given: list[MaybeCallback] = list(callbacks) if callbacks is not None else [None] * n
+        if len(given) != n:
+            raise ValueError(f"callbacks must hold one entry per model ({n}), got {len(given)}")
+        names = [tb_log_name] * n if isinstance(tb_log_name, str) else list(tb_log_name)
+        if len(names) != n:
+            raise ValueError(f"tb_log_name must be one name or one per model ({n}), got {len(names)}")
+        with SeedStreams.kept():
+            self._learn(total_timesteps, given, log_interval, names, reset_num_timesteps)
+        return self.models
+
+    def _learn(
+        self,
+        total_timesteps: int,
+        callbacks: list[MaybeCallback],
+        log_interval: int,
+        tb_log_names: list[str],
+        reset_num_timesteps: bool,
+    ) -> None:
+        n = len(self.models)
+        totals: list[int] = []
+        lists: list[BaseCallback] = []
+        for i, model in enumerate(self.models):
+            with self.streams.active(i):
+                total, callback = model._setup_learn(
+                    total_timesteps, callbacks[i], reset_num_timesteps, tb_log_names[i]
+                )
+                callback.on_training_start(locals(), globals())
+            totals.append(total)
+            lists.append(callback)
+        active = list(range(n))
+        group = StackedTD3(self.models, self.streams)
+        while True:
+            done = {i for i in active if self.models[i].num_timesteps >= totals[i]}
+            if done:
+                active = [i for i in active if i not in done]
+                if not active:
+                    break
+                group = StackedTD3([self.models[i] for i in active], self.streams, active)
+            models = [self.models[i] for i in active]
+            if self.batched_actions:
+                stopped = collect(models, active, self.streams, [lists[i] for i in active], group.actor, log_interval)
+            else:
+                stopped = self._collect(active, lists, log_interval)
+            if stopped:  # as learn does: a model whose callback stopped it does not train again
+                active = [i for i in active if i not in stopped]
+                if not active:
+                    break
+                group = StackedTD3([self.models[i] for i in active], self.streams, active)
+            first = self.models[active[0]]
+            if first.num_timesteps > 0 and first.num_timesteps > first.learning_starts and first.gradient_steps > 0:
+                group.train(first.gradient_steps, first.batch_size)
+        for i, callback in enumerate(lists):
+            with self.streams.active(i):
+                callback.on_training_end()
+
+    def _collect(self, active: list[int], callbacks: list[BaseCallback], log_interval: int) -> set[int]:
+        """Each active model's rollout by SB3's own ``collect_rollouts``; returns the seeds whose callback stopped."""
+        stopped: set[int] = set()
+        for i in active:
+            model = self.models[i]
+            with self.streams.active(i):
+                rollout = model.collect_rollouts(
+                    model.env,  # type: ignore[arg-type]
+                    train_freq=model.train_freq,  # type: ignore[arg-type]
+                    action_noise=model.action_noise,
+                    callback=callbacks[i],
+                    learning_starts=model.learning_starts,
+                    replay_buffer=model.replay_buffer,  # type: ignore[arg-type]
+                    log_interval=log_interval,
+                )
+            if not rollout.continue_training:
+                stopped.add(i)
+        return stopped

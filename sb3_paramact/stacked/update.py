@@ -1,0 +1,310 @@
+"""SB3's TD3/DDPG gradient step for N seeds at once, over stacked parameters.
+
+:class:`StackedTD3` holds the stacked actor, critic and their targets of N TD3 or DDPG models (DDPG is SB3's
+TD3 with ``policy_delay=1`` and no target noise) and one optimizer of the models' class per network, over
+the stacked tensors: Adam is elementwise, so one Adam over a stack is one Adam per seed. :meth:`StackedTD3.train`
+does what ``TD3.train`` does for every model, in the same order and with each seed's own random streams, and
+then writes the new weights and optimizer states back into the models, so that they can act, be evaluated
+and be saved as ordinary SB3 models between two calls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import TD3
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+from sb3_paramact.stacked.modules import NotStackable, StackedModule, actor_forward, critic_forward
+from sb3_paramact.stacked.streams import SeedStreams
+
+#: Settings every model of one stacked group must share (the update is one program for all of them).
+SHARED_SETTINGS: tuple[str, ...] = (
+    "batch_size", "gamma", "tau", "policy_delay", "target_policy_noise", "target_noise_clip", "gradient_steps",
+    "learning_starts", "n_envs",
+)  # fmt: skip
+
+
+def check_models(models: Sequence[Any]) -> None:
+    """Raise :class:`NotStackable` (a ``TypeError``) or ``ValueError`` unless ``models`` can train together."""
+    if not models:
+        raise ValueError("models must hold at least one TD3 or DDPG model")
+    for i, model in enumerate(models):
+        if not isinstance(model, TD3):
+            raise NotStackable(
+                f"the stacked engine trains TD3 and DDPG models, got models[{i}]: {type(model).__name__}"
+            )
+        if model.device.type != "cpu" and model.device != models[0].device:
+            raise ValueError(f"models[{i}] is on {model.device}, models[0] on {models[0].device}: one device for all")
+        if type(model.replay_buffer) is not ReplayBuffer:
+            raise NotStackable(
+                "the stacked engine samples SB3's ReplayBuffer, "
+                f"got {type(model.replay_buffer).__name__} in models[{i}]"
+            )
+        if model.n_envs != 1:
+            raise NotStackable(
+                f"the stacked engine trains one environment per seed, models[{i}] has n_envs={model.n_envs}"
+            )
+        if not isinstance(model.train_freq, TrainFreq) or model.train_freq.unit != TrainFrequencyUnit.STEP:
+            raise NotStackable(f"the stacked engine needs train_freq in steps, models[{i}] has {model.train_freq}")
+        if model.gradient_steps < 0:
+            raise NotStackable(
+                f"the stacked engine needs a fixed gradient_steps (>= 0), models[{i}] has {model.gradient_steps} "
+                "(as many as the rollout's steps)"
+            )
+        if model.actor_batch_norm_stats or model.critic_batch_norm_stats:
+            raise NotStackable("the stacked engine does not run batch normalisation layers")
+        for name in SHARED_SETTINGS:
+            if getattr(model, name) != getattr(models[0], name):
+                raise ValueError(
+                    f"models[{i}].{name} = {getattr(model, name)!r} but "
+                    f"models[0].{name} = {getattr(models[0], name)!r}: "
+                    "a stacked group shares its settings"
+                )
+        if model.train_freq != models[0].train_freq:
+            raise ValueError(f"models[{i}].train_freq differs from models[0]'s: a stacked group shares its settings")
+
+
+def check_stackable(model: Any) -> None:
+    """Raise :class:`NotStackable` (naming what) unless the engine can train ``model``: its settings, and one
+    stacked pass of its actor and critic."""
+    check_models([model])
+    streams = SeedStreams()
+    with SeedStreams.kept():
+        streams.capture()
+        group = StackedTD3([model], streams)
+        obs = th.as_tensor(np.zeros((1, 1, *model.observation_space.shape), np.float32))
+        with th.no_grad():
+            actions = actor_forward(model.actor, group.actor.params, obs)
+            critic_forward(model.critic, group.critic.params, obs, actions)
+
+
+def _stacked_optimizer(optimizer: th.optim.Optimizer, stack: StackedModule) -> th.optim.Optimizer:
+    """An optimizer of ``optimizer``'s class and settings over ``stack``'s trainable tensors, with no state yet."""
+    if len(optimizer.param_groups) != 1:
+        raise NotStackable("the stacked engine needs SB3's one-group optimizers")
+    settings = {key: value for key, value in optimizer.param_groups[0].items() if key != "params"}
+    return type(optimizer)(list(stack.params.values()), **settings)
+
+
+class _OptimizerSync:
+    """Copies a stacked optimizer's state into each seed's own optimizer (per-element tensors sliced per seed)."""
+
+    def __init__(self, stacked: th.optim.Optimizer, stack: StackedModule, own: Sequence[th.optim.Optimizer]) -> None:
+        self.stacked, self.stack, self.own = stacked, stack, list(own)
+        self._pairs: list[tuple[list[th.Tensor], list[th.Tensor]]] | None = None
+        self._states = 0
+
+    def load_from_models(self) -> None:
+        """Stack the models' optimizer states into the stacked optimizer (a model loaded with its Adam moments)."""
+        states = [opt.state for opt in self.own]
+        if not any(states):
+            return
+        for name, stacked in self.stack.params.items():
+            index = self.stack.names.index(name)
+            per_seed = [opt.state.get(self.stack.own(i)[index]) for i, opt in enumerate(self.own)]
+            if any(s is None for s in per_seed):
+                if any(s is not None for s in per_seed):
+                    raise ValueError(f"only some models have optimizer state for {name}: train them alike first")
+                continue
+            state: dict[str, Any] = {}
+            for key, first in per_seed[0].items():  # type: ignore[union-attr]
+                values = [s[key] for s in per_seed]  # type: ignore[index]
+                if isinstance(first, th.Tensor) and first.shape == self.stack.own(0)[index].shape and first.dim() > 0:
+                    state[key] = th.stack(values)
+                elif all(th.equal(th.as_tensor(v), th.as_tensor(first)) for v in values):
+                    state[key] = first.clone() if isinstance(first, th.Tensor) else first
+                else:
+                    raise ValueError(
+                        f"the models' optimizer states differ in {key!r} for {name}: train them alike first"
+                    )
+            self.stacked.state[stacked] = state
+
+    def _build_pairs(self) -> list[tuple[list[th.Tensor], list[th.Tensor]]]:
+        pairs: list[tuple[list[th.Tensor], list[th.Tensor]]] = [([], []) for _ in self.own]
+        for index, stacked in enumerate(self.stack.params.values()):
+            state = self.stacked.state.get(stacked)
+            if not state:
+                continue
+            for i, opt in enumerate(self.own):
+                param = self.stack.own(i)[index]
+                mine = opt.state.setdefault(param, {})
+                for key, value in state.items():
+                    if not isinstance(value, th.Tensor):
+                        mine[key] = value
+                        continue
+                    source = value[i] if value.shape == stacked.shape else value
+                    if key not in mine or not isinstance(mine[key], th.Tensor) or mine[key].shape != source.shape:
+                        mine[key] = source.detach().clone()
+                    pairs[i][0].append(mine[key])
+                    pairs[i][1].append(source)
+        return pairs
+
+    def copy_to_models(self) -> None:
+        """Write the stacked state into every model's optimizer (made on first use, then copied in place)."""
+        if self._pairs is None or self._states != len(self.stacked.state):  # a tensor's first step made its state
+            self._pairs = self._build_pairs()
+            self._states = len(self.stacked.state)
+        with th.no_grad():
+            for own, source in self._pairs:
+                if own:
+                    th._foreach_copy_(own, source)
+        for opt in self.own:
+            opt.param_groups[0]["lr"] = self.stacked.param_groups[0]["lr"]
+
+
+class StackedTD3:
+    """The actor, critic, targets and optimizers of N TD3/DDPG models, stacked, and their common update.
+
+    :param models: The models, built alike (:data:`SHARED_SETTINGS`); their current weights and optimizer
+        states are the starting point
+    :param streams: The models' random streams
+    :param seeds: The index in ``streams`` of each model (default: ``i`` for ``models[i]``)
+    """
+
+    def __init__(self, models: Sequence[TD3], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
+        check_models(models)
+        self.seeds = list(range(len(models))) if seeds is None else list(seeds)
+        if len(self.seeds) != len(models) or not all(0 <= i < len(streams) for i in self.seeds):
+            raise ValueError(f"seeds {self.seeds} do not index {len(models)} models' streams in {len(streams)}")
+        self.models = list(models)
+        self.streams = streams
+        self.actor = StackedModule([m.actor for m in models])
+        self.actor_target = StackedModule([m.actor_target for m in models])
+        self.critic = StackedModule([m.critic for m in models])
+        self.critic_target = StackedModule([m.critic_target for m in models])
+        first = models[0]
+        self.actor_optimizer = _stacked_optimizer(first.actor.optimizer, self.actor)
+        self.critic_optimizer = _stacked_optimizer(first.critic.optimizer, self.critic)
+        self._optimizer_syncs = [
+            _OptimizerSync(self.actor_optimizer, self.actor, [m.actor.optimizer for m in models]),
+            _OptimizerSync(self.critic_optimizer, self.critic, [m.critic.optimizer for m in models]),
+        ]
+        for sync in self._optimizer_syncs:
+            sync.load_from_models()
+
+    def _follow_frozen(self) -> None:
+        """Give each stacked tensor the ``requires_grad`` of the models' (a lock schedule may change it)."""
+        for stack in (self.actor, self.critic):
+            for index, tensor in enumerate(stack.params.values()):
+                flags = {stack.own(i)[index].requires_grad for i in range(len(stack))}
+                if len(flags) > 1:
+                    raise ValueError(
+                        f"{stack.names[index]} trains in some models and not in others: a group trains alike"
+                    )
+                tensor.requires_grad_(flags.pop())
+
+    def _draw(self, gradient_steps: int, batch_size: int) -> list[dict[str, th.Tensor]]:
+        """Every step's batch and target noise, stacked over seeds, each seed drawing from its own streams.
+
+        Within a seed numpy (the replay indices) and torch (the noise) draw from separate generators, so drawing a
+        call's batches first and its noises next gives each generator the sequence ``TD3.train`` gives it.
+        """
+        per_seed: list[list[Any]] = []
+        noises: list[list[th.Tensor]] = []
+        for i, model in zip(self.seeds, self.models, strict=True):
+            with self.streams.active(i):
+                assert model.replay_buffer is not None
+                batches = [
+                    model.replay_buffer.sample(batch_size, env=model._vec_normalize_env) for _ in range(gradient_steps)
+                ]
+                noises.append([b.actions.clone().normal_(0, model.target_policy_noise) for b in batches])
+            per_seed.append(batches)
+        steps = []
+        for k in range(gradient_steps):
+            batch = [seed[k] for seed in per_seed]
+            step = {
+                field: th.stack([getattr(b, field) for b in batch])
+                for field in ("observations", "actions", "next_observations", "dones", "rewards")
+            }
+            step["noise"] = th.stack([seed[k] for seed in noises])
+            if batch[0].discounts is not None:  # n-step returns
+                step["discounts"] = th.stack([b.discounts for b in batch])
+            steps.append(step)
+        return steps
+
+    def train(self, gradient_steps: int, batch_size: int) -> None:
+        """``TD3.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards."""
+        first = self.models[0]
+        # TD3.train also puts the policy in training mode: a no-op for the layers the engine runs (no batch
+        # normalisation, no dropout), and a walk over every module per seed and step, so it is left out.
+        for model in self.models:
+            model._update_learning_rate([model.actor.optimizer, model.critic.optimizer])
+        for optimizer, own in (
+            (self.actor_optimizer, first.actor.optimizer),
+            (self.critic_optimizer, first.critic.optimizer),
+        ):
+            optimizer.param_groups[0]["lr"] = own.param_groups[0]["lr"]
+        self._follow_frozen()
+        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
+            stack.copy_from_modules()  # as in TD3.train, a change a callback made to a model's weights counts
+        actor, critic = first.actor, first.critic
+        clip, delay = first.target_noise_clip, first.policy_delay
+        actor_losses, critic_losses = [], []
+        n_updates = first._n_updates
+        for step in self._draw(gradient_steps, batch_size):
+            n_updates += 1
+            with th.no_grad():
+                noise = step["noise"].clamp(-clip, clip)
+                next_actions = (
+                    actor_forward(actor, self.actor_target.params, step["next_observations"]) + noise
+                ).clamp(-1, 1)
+                next_q = th.cat(
+                    critic_forward(critic, self.critic_target.params, step["next_observations"], next_actions), dim=-1
+                )
+                next_q, _ = th.min(next_q, dim=-1, keepdim=True)
+                discounts: th.Tensor | float = step.get("discounts", first.gamma)
+                target_q = step["rewards"] + (1 - step["dones"]) * discounts * next_q
+            current_q = critic_forward(critic, self.critic.params, step["observations"], step["actions"])
+            critic_loss = th.stack([((q - target_q) ** 2).mean(dim=(1, 2)) for q in current_q]).sum(dim=0)
+            critic_losses.append(critic_loss.detach())
+            self.critic_optimizer.zero_grad()
+            critic_loss.sum().backward()
+            self.critic_optimizer.step()
+            if n_updates % delay == 0:
+                actions = actor_forward(actor, self.actor.params, step["observations"])
+                # The critic's weights are detached here: TD3.train's actor loss also gives them gradients, which
+                # the next critic step's zero_grad throws away; the actor's gradient is the same either way.
+                frozen = {name: tensor.detach() for name, tensor in self.critic.params.items()}
+                actor_loss = -critic_forward(critic, frozen, step["observations"], actions, first_only=True)[0].mean(
+                    dim=(1, 2)
+                )
+                actor_losses.append(actor_loss.detach())
+                self.actor_optimizer.zero_grad()
+                actor_loss.sum().backward()
+                self.actor_optimizer.step()
+                _polyak(self.critic, self.critic_target, first.tau)
+                _polyak(self.actor, self.actor_target, first.tau)
+        self._log(n_updates, actor_losses, critic_losses)
+        self.copy_to_models()
+
+    def _log(self, n_updates: int, actor_losses: list[th.Tensor], critic_losses: list[th.Tensor]) -> None:
+        critic_means = th.stack(critic_losses).double().mean(dim=0).tolist() if critic_losses else []
+        actor_means = th.stack(actor_losses).double().mean(dim=0).tolist() if actor_losses else []
+        for i, model in enumerate(self.models):
+            model._n_updates = n_updates
+            model.logger.record("train/n_updates", n_updates, exclude="tensorboard")
+            if actor_means:
+                model.logger.record("train/actor_loss", float(np.float64(actor_means[i])))
+            if critic_means:
+                model.logger.record("train/critic_loss", float(np.float64(critic_means[i])))
+
+    def copy_to_models(self) -> None:
+        """Write the stacked weights and optimizer states into the models."""
+        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
+            stack.copy_to_modules()
+        for sync in self._optimizer_syncs:
+            sync.copy_to_models()
+
+
+def _polyak(source: StackedModule, target: StackedModule, tau: float) -> None:
+    """SB3's ``polyak_update`` (the same two in-place operations), on the stacked tensors."""
+    with th.no_grad():
+        for name, param in source.params.items():
+            target_param = target.params[name]
+            target_param.mul_(1 - tau)
+            th.add(target_param, param, alpha=tau, out=target_param)
