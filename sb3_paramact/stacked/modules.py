@@ -158,6 +158,8 @@ class StackedModule:
         #: Seed i's own parameters, in ``names`` order, and the stacked slices they are synced from.
         self._own: list[list[th.Tensor]] = [[params[name] for name in self.names] for params in named]
         self._slices = [[self.params[name][i] for name in self.names] for i in range(len(self.modules))]
+        #: Each module's tensors' versions when the stack and the module were last made equal.
+        self._written = [self._versions(i) for i in range(len(self.modules))]
 
     def __len__(self) -> int:
         return len(self.modules)
@@ -174,14 +176,25 @@ class StackedModule:
         """Seed ``i``'s module's own parameters, in ``names`` order."""
         return self._own[i]
 
+    def _versions(self, i: int) -> list[int]:
+        # torch counts every in-place change of a tensor in its version counter.
+        return [tensor._version for tensor in self._own[i]]
+
     def copy_from_modules(self) -> None:
-        """Write the modules' values into the stack (what a callback changed in a model since the last update)."""
+        """Write into the stack the modules' values that changed since :meth:`copy_to_modules` (a callback's work).
+
+        Each module's tensors are compared by torch's version counter, which every in-place change advances, so
+        modules that nothing touched cost no copy.
+        """
         with th.no_grad():
             for i in range(len(self)):
-                th._foreach_copy_(self._slices[i], self._own[i])
+                if self._written[i] != self._versions(i):
+                    th._foreach_copy_(self._slices[i], self._own[i])
+                    self._written[i] = self._versions(i)
 
-    def copy_to_modules(self, seeds: Sequence[int] | None = None) -> None:
-        """Write the stacked values into the modules (all, or those of ``seeds``)."""
+    def copy_to_modules(self) -> None:
+        """Write the stacked values into the modules."""
         with th.no_grad():
-            for i in range(len(self)) if seeds is None else seeds:
+            for i in range(len(self)):
                 th._foreach_copy_(self._own[i], self._slices[i])
+                self._written[i] = self._versions(i)
