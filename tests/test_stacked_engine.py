@@ -98,14 +98,10 @@ class _Episodes(BaseCallback):
         return True
 
 
-def _noisy(seed: int) -> Any:
-    return _model(
-        "td3",
-        "ParamTanhPolicy",
-        seed,
-        learning_starts=200,
-        action_noise=NormalActionNoise(np.zeros(1), np.full(1, 0.3)),
-    )
+def _noisy(seed: int, algo: str = "td3", learning_starts: int = 200) -> Any:
+    """A ParamTanh model on Pendulum with Gaussian exploration noise (numpy's global stream draws it)."""
+    noise = NormalActionNoise(np.zeros(1), np.full(1, 0.3))
+    return _model(algo, "ParamTanhPolicy", seed, learning_starts=learning_starts, action_noise=noise)
 
 
 @pytest.mark.parametrize("batched_actions", [True, False], ids=["batched-actions", "sb3-collect_rollouts"])
@@ -231,13 +227,7 @@ def test_a_callback_that_freezes_and_copies_weights_counts_as_under_learn() -> N
     from sb3_paramact.heads.schedule import LockUnlockSchedule
 
     def make(seed: int) -> Any:
-        return _model(
-            "ddpg",
-            "ParamTanhPolicy",
-            seed,
-            learning_starts=100,
-            action_noise=NormalActionNoise(np.zeros(1), np.full(1, 0.3)),
-        )
+        return _noisy(seed, "ddpg", learning_starts=100)
 
     engine = StackedEngine.build(make, [0, 1])
     engine.learn(500, callbacks=[LockUnlockSchedule(150, 150), LockUnlockSchedule(150, 150)])

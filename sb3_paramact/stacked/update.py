@@ -38,8 +38,11 @@ def check_models(models: Sequence[Any]) -> None:
             raise NotStackable(
                 f"the stacked engine trains TD3 and DDPG models, got models[{i}]: {type(model).__name__}"
             )
-        if model.device.type != "cpu" and model.device != models[0].device:
-            raise ValueError(f"models[{i}] is on {model.device}, models[0] on {models[0].device}: one device for all")
+        if model.device.type != "cpu":
+            raise NotStackable(
+                f"the stacked engine runs on the CPU (each seed's random streams are the CPU generators' states), "
+                f"models[{i}] is on {model.device}: build it with device='cpu'"
+            )
         if type(model.replay_buffer) is not ReplayBuffer:
             raise NotStackable(
                 "the stacked engine samples SB3's ReplayBuffer, "
