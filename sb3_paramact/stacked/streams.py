@@ -127,10 +127,6 @@ class SeedStreams:
     def __len__(self) -> int:
         return len(self._states)
 
-    def restore(self, i: int) -> None:
-        """Put seed ``i``'s states in place (for good, not for a block)."""
-        self._restore(self._states[i])
-
     @contextlib.contextmanager
     def active(self, i: int) -> Iterator[None]:
         """Run the block with seed ``i``'s states in place and keep what it drew as seed ``i``'s.

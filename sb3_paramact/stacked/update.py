@@ -107,8 +107,7 @@ class _OptimizerSync:
         states = [opt.state for opt in self.own]
         if not any(states):
             return
-        for name, stacked in self.stack.params.items():
-            index = self.stack.names.index(name)
+        for index, (name, stacked) in enumerate(self.stack.params.items()):
             per_seed = [opt.state.get(self.stack.own(i)[index]) for i, opt in enumerate(self.own)]
             if any(s is None for s in per_seed):
                 if any(s is not None for s in per_seed):

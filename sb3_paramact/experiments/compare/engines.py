@@ -20,23 +20,24 @@ from typing import Any
 import numpy as np
 
 from sb3_paramact.experiments.common.records import open_compare_store
+from sb3_paramact.experiments.compare.claims import MEASURES
+from sb3_paramact.experiments.compare.rounds import EPISODE_FIELD
+from sb3_paramact.experiments.compare.spec import RunSpec
+from sb3_paramact.experiments.compare.verdicts import DIGITS
 from sb3_paramact.experiments.stats import holm, welch_interval, welch_p_value
 
-#: Measure -> how a run's record gives its per-seed score.
-MEASURES: dict[str, str] = {"test reward": "test_mean_reward", "CAPS smoothness Sm": "caps_sm"}
-#: Measure -> decimals printed.
-DECIMALS: dict[str, int] = {"test reward": 2, "CAPS smoothness Sm": 4}
+#: The per-seed measures compared (the claims' names for them).
+COMPARED: tuple[str, ...] = ("seed_scores", "seed_caps_sm")
 
 
 def _cell(config: dict[str, Any]) -> str:
-    rest = {key: value for key, value in config.items() if key not in ("seed", "engine")}
-    return json.dumps(rest, sort_keys=True, default=str)
+    """The run's cell with the engine left out, so that the two engines' runs of one cell pair up."""
+    return RunSpec(**{**config, "engine": "sb3"}).cell
 
 
-def _score(record: dict[str, Any], field: str) -> float:
-    if field == "caps_sm":
-        return float(np.mean([episode["caps_sm"] for episode in record["episodes"]]))
-    return float(record[field])
+def _score(record: dict[str, Any], measure: str) -> float:
+    """The run's per-seed score: the mean over its test episodes, as the claims take it."""
+    return float(np.mean([episode[EPISODE_FIELD[measure]] for episode in record["episodes"]]))
 
 
 def _cells(folder: Path) -> dict[str, list[dict[str, Any]]]:
@@ -63,16 +64,16 @@ def engine_table(first: Path, second: Path) -> str:
     for cell in common:
         config = json.loads(cell)
         engines = [sorted({r["config"].get("engine", "sb3") for r in runs}) for runs in (a[cell], b[cell])]
-        for measure, field in MEASURES.items():
-            x = [_score(r, field) for r in a[cell]]
-            y = [_score(r, field) for r in b[cell]]
+        for measure in COMPARED:
+            x = [_score(r, measure) for r in a[cell]]
+            y = [_score(r, measure) for r in b[cell]]
             difference, low, high = welch_interval(x, y)
-            d = DECIMALS[measure]
+            d = DIGITS[measure]
             rows.append(
                 {
                     "cell": f"`{config['env_id']}` {config['algo']} {config['variant']}",
                     "engines": " vs ".join("+".join(e) for e in engines),
-                    "measure": measure,
+                    "measure": MEASURES[measure],
                     "first": f"{np.mean(x):.{d}f} (n={len(x)})",
                     "second": f"{np.mean(y):.{d}f} (n={len(y)})",
                     "difference": f"{difference:+.{d}f} [{low:+.{d}f}, {high:+.{d}f}]",
