@@ -277,6 +277,25 @@ def test_the_compute_log_comes_from_the_records(tmp_path: Path) -> None:
     assert "| `a` | t1 | 2 | 2.00 | 0.3.0 |" in text and "| `b` | not recorded | 1 | 0.10 | 0.3.0 |" in text
 
 
+def test_the_compute_log_counts_runs_trained_together_once() -> None:
+    from sb3_paramact.experiments.common.compute import compute_log, run_seconds
+
+    machine = {"cpu": "C", "cpu_capability": "AVX2", "cpu_count": 2, "torch_threads": 1}
+    group = {"name": "stacked", "seeds": [0, 1, 2], "train_seconds": 3600.0}
+
+    def member(total: float, **more: float) -> dict[str, object]:
+        return {"command": "c", "invocation": "t", "train_seconds": 1200.0, "total_seconds": total,
+                "engine": group, "machine": machine, "versions": {}, **more}  # fmt: skip
+
+    # Records made before test_seconds: total_seconds ran from the group's start to each member's record.
+    old = [member(3660.0), member(3720.0), member(3630.0)]
+    assert run_seconds(old) == ([1200.0] * 3, [1230.0, 1260.0, 1230.0])
+    log = "\n".join(compute_log(old))
+    assert "runs: 3; core-hours: 1.03 in all, of which training 1.00 and final testing 0.03" in log
+    new = [member(1230.0, test_seconds=30.0), member(1260.0, test_seconds=60.0)]
+    assert run_seconds(new) == ([1200.0] * 2, [1230.0, 1260.0])
+
+
 def test_the_report_s_command_leaves_out_how_the_grid_ran() -> None:
     from sb3_paramact.experiments.compare.command import grid_command
 
@@ -465,8 +484,10 @@ def test_the_stacked_engine_trains_a_cell_s_seeds_together_into_ordinary_runs(tm
         assert record["config"]["engine"] == "stacked"
         assert record["engine"]["name"] == "stacked" and record["engine"]["seeds"] == [0, 1, 2]
         assert record["run_id"] not in sb3_ids  # the engine is part of what a run is: never pooled with sb3 runs
+        assert record["total_seconds"] == record["train_seconds"] + record["test_seconds"]  # its share, counted once
         model = DDPG.load(out / "runs" / record["run_id"] / "best_model.zip", device="cpu")  # an ordinary SB3 file
         assert type(model.policy).__name__ == "ParamTanhPolicy"
+    assert sum(r["train_seconds"] for r in records) == pytest.approx(records[0]["engine"]["train_seconds"])
     assert "stacked: each cell's seeds trained together" in (out / "report.md").read_text()
     # The same seed under SB3's learn: the engine's first evaluations are the same numbers, up to rounding.
     sb3_out = tmp_path / "sb3"

@@ -111,7 +111,6 @@ def execute_stacked(task: StackedTask | CompareTask, reporter: StepReporter) -> 
                 folders[spec.run_id],
                 checkpoint,
                 seconds / len(specs),  # each run's share of the group's core time
-                start,
                 {"command": member.command, "invocation": member.invocation, "engine": group},
             )
             for spec, checkpoint, member in zip(specs, checkpoints, members, strict=True)

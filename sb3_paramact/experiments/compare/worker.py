@@ -200,7 +200,7 @@ def _execute(
     callbacks = CallbackList([*build_callbacks(spec.settings), checkpoint, steps])
     model.learn(spec.n_timesteps, callback=callbacks, tb_log_name=run_id)
     train_seconds = time.time() - start
-    return finish_run(spec, work, checkpoint, train_seconds, start, {"command": command, "invocation": invocation})
+    return finish_run(spec, work, checkpoint, train_seconds, {"command": command, "invocation": invocation})
 
 
 def finish_run(
@@ -208,7 +208,6 @@ def finish_run(
     work: Path,
     checkpoint: BestCheckpointCallback,
     train_seconds: float,
-    start: float,
     extra: dict[str, Any],
 ) -> RunOutput:
     """Test and trace a trained run's best checkpoint and make its record and files.
@@ -216,11 +215,12 @@ def finish_run(
     :param spec: The run
     :param work: Its folder: the checkpoint is ``checkpoint.save_path``, TensorBoard logs under ``tb``
     :param checkpoint: The callback that selected the best checkpoint
-    :param train_seconds: Seconds its training took (its share, for runs trained together)
-    :param start: When its training started (``time.time()``)
+    :param train_seconds: Seconds its training took (its share, for runs trained together); the record's
+        ``total_seconds`` is that plus its own ``test_seconds``, so that runs trained together count once
     :param extra: More entries of the record's result (the command line, the engine)
     """
     run_id = spec.run_id
+    test_start = time.time()
     best = ALGO_CLASSES[spec.algo].load(checkpoint.save_path, device="cpu")
     results = evaluate_episodes(
         best,
@@ -236,10 +236,12 @@ def finish_run(
     files = {f"runs/{run_id}/trace.npz": buffer.getvalue()}
     # The model is an artifact: the results do not need it, and a checkout may leave large ones out of git.
     artifacts = {f"runs/{run_id}/best_model.zip": checkpoint.save_path.read_bytes()}
+    test_seconds = time.time() - test_start
     result = {
         "policy_class": type(best.policy).__name__,
         "train_seconds": train_seconds,
-        "total_seconds": time.time() - start,
+        "test_seconds": test_seconds,
+        "total_seconds": train_seconds + test_seconds,
         "curve": checkpoint.curve,
         "best_timestep": checkpoint.best_timestep,
         "best_eval_mean": checkpoint.best_mean,
