@@ -235,3 +235,23 @@ def test_a_callback_that_freezes_and_copies_weights_counts_as_under_learn() -> N
         reference = make(seed)
         reference.learn(500, callback=LockUnlockSchedule(150, 150))
         assert _max_difference(model, reference) < 1e-4
+
+
+def test_optimizer_states_reach_the_models_when_read_or_closed() -> None:
+    models = [_filled("td3", "ParamTanhPolicy", s) for s in range(2)]
+    streams = SeedStreams()
+    for _ in models:
+        streams.capture()
+    group = StackedTD3(models, streams)
+    group.train(gradient_steps=3, batch_size=32)
+    stacked = group.critic_optimizer.state[next(iter(group.critic.params.values()))]["exp_avg"]
+    read = models[1].critic.optimizer.state_dict()["state"][0]["exp_avg"]  # a save reads it this way
+    assert th.equal(read, stacked[1])
+    group.train(gradient_steps=2, batch_size=32)
+    group.close()
+    own = models[0].critic.optimizer.state[next(iter(models[0].critic.parameters()))]["exp_avg"]
+    assert th.equal(own, stacked[0]) and not th.equal(own, read)
+    before = own.clone()
+    group.train(gradient_steps=1, batch_size=32)  # closed: the models' optimizers are no longer written
+    after = models[0].critic.optimizer.state_dict()["state"][0]["exp_avg"]
+    assert th.equal(after, before) and not th.equal(stacked[0], before)

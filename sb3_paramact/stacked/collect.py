@@ -66,10 +66,6 @@ class Rollout:
         self.continue_training = True
         callback.on_rollout_start()
 
-    def acts_with_policy(self) -> bool:
-        """Whether this step's action comes from the actor (past the warm-up), as in ``_sample_action``."""
-        return self.model.num_timesteps >= self.model.learning_starts
-
     def step(self, unscaled: np.ndarray | None) -> bool:
         """One step of SB3's loop; ``unscaled`` is the actor's action (None in the warm-up). False: stop training."""
         model = self.model
@@ -142,24 +138,22 @@ def collect(
     :param actor: The stacked actor of exactly these models
     :param log_interval: Episodes between two log dumps
     """
-    rollouts: list[Rollout | None] = []
-    for model, i, callback in zip(models, seeds, callbacks, strict=True):
-        with streams.active(i):
-            rollouts.append(Rollout(model, callback, log_interval))
+    steps = models[0].train_freq.frequency  # type: ignore[union-attr]
+    rollouts: list[Rollout | None] = [None] * len(models)
     stopped: set[int] = set()
-    for _ in range(models[0].train_freq.frequency):  # type: ignore[union-attr]
-        acting = [r is not None and r.acts_with_policy() for r in rollouts]
+    # A seed's rollout starts in its first step's block and ends in its last's: one stream swap per seed-step.
+    for t in range(steps):
+        # as in ``_sample_action``: past the warm-up, the action comes from the actor
+        acting = [i not in stopped and m.num_timesteps >= m.learning_starts for m, i in zip(models, seeds, strict=True)]
         actions = stacked_actions(models, actor) if any(acting) else None
-        for j, (rollout, i) in enumerate(zip(rollouts, seeds, strict=True)):
-            if rollout is None:
+        for j, (model, i, callback) in enumerate(zip(models, seeds, callbacks, strict=True)):
+            if i in stopped:
                 continue
             with streams.active(i):
-                going = rollout.step(actions[j] if actions is not None and acting[j] else None)
-            if not going:
-                stopped.add(i)
-                rollouts[j] = None
-    for rollout, i in zip(rollouts, seeds, strict=True):
-        if rollout is not None:
-            with streams.active(i):
-                rollout.end()
+                rollout = rollouts[j] = Rollout(model, callback, log_interval) if t == 0 else rollouts[j]
+                assert rollout is not None
+                if not rollout.step(actions[j] if actions is not None and acting[j] else None):
+                    stopped.add(i)
+                elif t == steps - 1:
+                    rollout.end()
     return stopped

@@ -119,29 +119,39 @@ class StackedEngine:
             lists.append(callback)
         active = list(range(n))
         group = StackedTD3(self.models, self.streams)
-        while True:
-            done = {i for i in active if self.models[i].num_timesteps >= totals[i]}
-            if done:
-                active = [i for i in active if i not in done]
-                if not active:
-                    break
-                group = StackedTD3([self.models[i] for i in active], self.streams, active)
-            models = [self.models[i] for i in active]
-            if self.batched_actions:
-                stopped = collect(models, active, self.streams, [lists[i] for i in active], group.actor, log_interval)
-            else:
-                stopped = self._collect(active, lists, log_interval)
-            if stopped:  # as learn does: a model whose callback stopped it does not train again
-                active = [i for i in active if i not in stopped]
-                if not active:
-                    break
-                group = StackedTD3([self.models[i] for i in active], self.streams, active)
-            first = self.models[active[0]]
-            if first.num_timesteps > 0 and first.num_timesteps > first.learning_starts and first.gradient_steps > 0:
-                group.train(first.gradient_steps, first.batch_size)
+        try:
+            while True:
+                done = {i for i in active if self.models[i].num_timesteps >= totals[i]}
+                if done:
+                    active = [i for i in active if i not in done]
+                    if not active:
+                        break
+                    group = self._restack(group, active)
+                models = [self.models[i] for i in active]
+                if self.batched_actions:
+                    stopped = collect(
+                        models, active, self.streams, [lists[i] for i in active], group.actor, log_interval
+                    )
+                else:
+                    stopped = self._collect(active, lists, log_interval)
+                if stopped:  # as learn does: a model whose callback stopped it does not train again
+                    active = [i for i in active if i not in stopped]
+                    if not active:
+                        break
+                    group = self._restack(group, active)
+                first = self.models[active[0]]
+                if first.num_timesteps > 0 and first.num_timesteps > first.learning_starts and first.gradient_steps > 0:
+                    group.train(first.gradient_steps, first.batch_size)
+        finally:
+            group.close()
         for i, callback in enumerate(lists):
             with self.streams.active(i):
                 callback.on_training_end()
+
+    def _restack(self, group: StackedTD3, active: list[int]) -> StackedTD3:
+        """The group of the ``active`` seeds, from the models as ``group`` leaves them."""
+        group.close()
+        return StackedTD3([self.models[i] for i in active], self.streams, active)
 
     def _collect(self, active: list[int], callbacks: list[BaseCallback], log_interval: int) -> set[int]:
         """Each active model's rollout by SB3's own ``collect_rollouts``; returns the seeds whose callback stopped."""

@@ -93,13 +93,16 @@ class SeedStreams:
         return _GAUSS_OFFSETS[key]
 
     @classmethod
-    def _now(cls) -> _State:
+    def _now(cls, reuse: _State | None = None) -> _State:
+        """The global states now; the numpy key goes into ``reuse``'s buffer where it has one."""
         rs = _singleton()
         offsets = cls._fast_offsets(rs)
         if offsets is None:
             numpy_state: Any = rs.get_state()
         else:
-            mt = ctypes.create_string_buffer(_MT_BYTES)
+            old = reuse.numpy if reuse is not None else None
+            fits = isinstance(old, tuple) and len(old) == 3 and isinstance(old[0], ctypes.Array)
+            mt = old[0] if fits else ctypes.create_string_buffer(_MT_BYTES)  # type: ignore[index]
             ctypes.memmove(mt, rs._bit_generator.ctypes.state_address, _MT_BYTES)
             flag = ctypes.c_int.from_address(id(rs) + offsets[0]).value
             value = ctypes.c_double.from_address(id(rs) + offsets[1]).value
@@ -137,7 +140,7 @@ class SeedStreams:
         try:
             yield
         finally:
-            self._states[i] = self._now()
+            self._states[i] = self._now(reuse=self._states[i])
 
     @staticmethod
     @contextlib.contextmanager

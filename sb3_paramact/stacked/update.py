@@ -10,6 +10,7 @@ and be saved as ordinary SB3 models between two calls.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -20,6 +21,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
 from sb3_paramact.stacked.modules import NotStackable, StackedModule, actor_forward, critic_forward
+from sb3_paramact.stacked.sampling import draw_batches
 from sb3_paramact.stacked.streams import SeedStreams
 
 #: Settings every model of one stacked group must share (the update is one program for all of them).
@@ -80,6 +82,7 @@ def check_stackable(model: Any) -> None:
     with SeedStreams.kept():
         streams.capture()
         group = StackedTD3([model], streams)
+        group.close()
         obs = th.as_tensor(np.zeros((1, 1, *model.observation_space.shape), np.float32))
         with th.no_grad():
             actions = actor_forward(model.actor, group.actor.params, obs)
@@ -91,6 +94,10 @@ def _stacked_optimizer(optimizer: th.optim.Optimizer, stack: StackedModule) -> t
     if len(optimizer.param_groups) != 1:
         raise NotStackable("the stacked engine needs SB3's one-group optimizers")
     settings = {key: value for key, value in optimizer.param_groups[0].items() if key != "params"}
+    if "foreach" in settings and settings["foreach"] is None and not settings.get("fused"):
+        # torch's default for CPU tensors is its loop over tensors; the foreach form does the same arithmetic per
+        # element (the same numbers) in fewer calls
+        settings["foreach"] = True
     return type(optimizer)(list(stack.params.values()), **settings)
 
 
@@ -146,17 +153,16 @@ class _OptimizerSync:
                     pairs[i][1].append(source)
         return pairs
 
-    def copy_to_models(self) -> None:
-        """Write the stacked state into every model's optimizer (made on first use, then copied in place)."""
+    def copy_to_model(self, i: int) -> None:
+        """Write the stacked state into model ``i``'s optimizer (made on first use, then copied in place)."""
         if self._pairs is None or self._states != len(self.stacked.state):  # a tensor's first step made its state
             self._pairs = self._build_pairs()
             self._states = len(self.stacked.state)
-        with th.no_grad():
-            for own, source in self._pairs:
-                if own:
-                    th._foreach_copy_(own, source)
-        for opt in self.own:
-            opt.param_groups[0]["lr"] = self.stacked.param_groups[0]["lr"]
+        own, source = self._pairs[i]
+        if own:
+            with th.no_grad():
+                th._foreach_copy_(own, source)
+        self.own[i].param_groups[0]["lr"] = self.stacked.param_groups[0]["lr"]
 
 
 class StackedTD3:
@@ -188,6 +194,28 @@ class StackedTD3:
         ]
         for sync in self._optimizer_syncs:
             sync.load_from_models()
+        # The models' optimizer states are written when something reads them (``state_dict``: a save) or the group
+        # closes: nothing else reads them between two updates, and they are most of the tensors to copy.
+        self._stale: set[int] = set()
+        self._hooks = [
+            optimizer.register_state_dict_pre_hook(functools.partial(self._write_optimizers, i))
+            for i, model in enumerate(self.models)
+            for optimizer in (model.actor.optimizer, model.critic.optimizer)
+        ]
+
+    def _write_optimizers(self, i: int, *_: Any) -> None:
+        """Bring model ``i``'s optimizers up to date with the stack (a no-op when they are)."""
+        if i in self._stale:
+            for sync in self._optimizer_syncs:
+                sync.copy_to_model(i)
+            self._stale.discard(i)
+
+    def close(self) -> None:
+        """Write everything into the models and stop following their reads; the group trains no more."""
+        self.copy_to_models()
+        for hook in self._hooks:
+            hook.remove()
+        self._hooks = []
 
     def _follow_frozen(self) -> None:
         """Give each stacked tensor the ``requires_grad`` of the models' (a lock schedule may change it)."""
@@ -200,37 +228,9 @@ class StackedTD3:
                     )
                 tensor.requires_grad_(flags.pop())
 
-    def _draw(self, gradient_steps: int, batch_size: int) -> list[dict[str, th.Tensor]]:
-        """Every step's batch and target noise, stacked over seeds, each seed drawing from its own streams.
-
-        Within a seed numpy (the replay indices) and torch (the noise) draw from separate generators, so drawing a
-        call's batches first and its noises next gives each generator the sequence ``TD3.train`` gives it.
-        """
-        per_seed: list[list[Any]] = []
-        noises: list[list[th.Tensor]] = []
-        for i, model in zip(self.seeds, self.models, strict=True):
-            with self.streams.active(i):
-                assert model.replay_buffer is not None
-                batches = [
-                    model.replay_buffer.sample(batch_size, env=model._vec_normalize_env) for _ in range(gradient_steps)
-                ]
-                noises.append([b.actions.clone().normal_(0, model.target_policy_noise) for b in batches])
-            per_seed.append(batches)
-        steps = []
-        for k in range(gradient_steps):
-            batch = [seed[k] for seed in per_seed]
-            step = {
-                field: th.stack([getattr(b, field) for b in batch])
-                for field in ("observations", "actions", "next_observations", "dones", "rewards")
-            }
-            step["noise"] = th.stack([seed[k] for seed in noises])
-            if batch[0].discounts is not None:  # n-step returns
-                step["discounts"] = th.stack([b.discounts for b in batch])
-            steps.append(step)
-        return steps
-
     def train(self, gradient_steps: int, batch_size: int) -> None:
-        """``TD3.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards."""
+        """``TD3.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
+        optimizer states once read through ``state_dict``, as a save reads them, or after :meth:`close`)."""
         first = self.models[0]
         # TD3.train also puts the policy in training mode: a no-op for the layers the engine runs (no batch
         # normalisation, no dropout), and a walk over every module per seed and step, so it is left out.
@@ -248,7 +248,7 @@ class StackedTD3:
         clip, delay = first.target_noise_clip, first.policy_delay
         actor_losses, critic_losses = [], []
         n_updates = first._n_updates
-        for step in self._draw(gradient_steps, batch_size):
+        for step in draw_batches(self.models, self.seeds, self.streams, gradient_steps, batch_size):
             n_updates += 1
             with th.no_grad():
                 noise = step["noise"].clamp(-clip, clip)
@@ -282,7 +282,9 @@ class StackedTD3:
                 _polyak(self.critic, self.critic_target, first.tau)
                 _polyak(self.actor, self.actor_target, first.tau)
         self._log(n_updates, actor_losses, critic_losses)
-        self.copy_to_models()
+        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
+            stack.copy_to_modules()
+        self._stale = set(range(len(self.models)))  # their learning rates are set: _update_learning_rate above
 
     def _log(self, n_updates: int, actor_losses: list[th.Tensor], critic_losses: list[th.Tensor]) -> None:
         critic_means = th.stack(critic_losses).double().mean(dim=0).tolist() if critic_losses else []
@@ -299,8 +301,8 @@ class StackedTD3:
         """Write the stacked weights and optimizer states into the models."""
         for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
             stack.copy_to_modules()
-        for sync in self._optimizer_syncs:
-            sync.copy_to_models()
+        for i in range(len(self.models)):
+            self._write_optimizers(i)
 
 
 def _polyak(source: StackedModule, target: StackedModule, tau: float) -> None:
