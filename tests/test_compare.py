@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -301,6 +302,22 @@ def test_the_report_s_command_leaves_out_how_the_grid_ran() -> None:
 
     given = ["--preset", "quick", "--workers", "2", "--backend=ray", "--out", "x", "--report-only"]
     assert grid_command(given) == "sb3-paramact compare --preset quick --out x"
+
+
+def test_the_header_counts_the_seeds_the_report_holds() -> None:
+    from types import SimpleNamespace
+
+    from sb3_paramact.experiments.compare.command import seeds_per_variant
+
+    def specs(env: str, variant: str, n: int) -> list[Any]:
+        return [SimpleNamespace(env_id=env, variant=variant, seed=s) for s in range(n)]
+
+    alike = specs("A-v0", "param", 5) + specs("A-v0", "classic", 5) + specs("B-v0", "param", 5)
+    assert seeds_per_variant(alike) == 5
+    grown = specs("Lunar-v3", "param", 10) + specs("Lunar-v3", "classic", 10) + specs("Walker-v3", "param", 5)
+    assert seeds_per_variant(grown) == "Lunar-v3 10; Walker-v3 5"
+    uneven = specs("A-v0", "param", 7) + specs("A-v0", "classic", 6)
+    assert seeds_per_variant(uneven) == "A-v0 param 7, classic 6"
 
 
 def test_the_report_states_each_env_s_own_budget(tmp_path: Path) -> None:

@@ -161,13 +161,32 @@ def grid_command(argv: list[str]) -> str:
     return " ".join(["sb3-paramact compare", *kept])
 
 
-def _header(args: argparse.Namespace, preset: Preset, command: str) -> dict[str, Any]:
+def seeds_per_variant(specs: list[RunSpec]) -> int | str:
+    """How many seeds each variant of the report has: one number where all have as many, else per env (and per
+    variant where an env's differ), e.g. after ``--until-decided`` grew one claim's pair."""
+    seeds: dict[str, dict[str, set[int]]] = {}
+    for spec in specs:
+        seeds.setdefault(spec.env_id, {}).setdefault(spec.variant, set()).add(spec.seed)
+    counts = {env: {variant: len(s) for variant, s in variants.items()} for env, variants in seeds.items()}
+    every = {n for per_variant in counts.values() for n in per_variant.values()}
+    if len(every) <= 1:
+        return every.pop() if every else 0
+
+    def one(per_variant: dict[str, int]) -> str:
+        if len(set(per_variant.values())) == 1:
+            return str(next(iter(per_variant.values())))
+        return ", ".join(f"{variant} {n}" for variant, n in per_variant.items())
+
+    return "; ".join(f"{env} {one(per_variant)}" for env, per_variant in counts.items())
+
+
+def _header(args: argparse.Namespace, preset: Preset, command: str, specs: list[RunSpec]) -> dict[str, Any]:
     return {
         "command": command,
         "preset": args.preset,
         "algo": preset.algo,
         "envs": ", ".join(preset.envs),
-        "seeds per variant": len(preset.seeds),
+        "seeds per variant": seeds_per_variant(specs),
         "test protocol": f"{preset.trials} trials x {preset.episodes} episodes, at most {preset.max_steps} steps",
         **(
             {"training episodes": f"cut at {preset.train_episode_steps} steps (a time limit)"}
@@ -305,7 +324,7 @@ def _run(
                 what = f"not run yet (no {damage.path})" if damage.reason == "no record" else str(damage)
                 print(f"[compare] not in the report: {what}; rerun without --report-only to run it", file=sys.stderr)
         counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
-    header = _header(args, preset, grid_command(list(given)))
+    header = _header(args, preset, grid_command(list(given)), specs)
     # Another process on the same folder may be writing its report: one set of files at a time.
     with holding(report_dir / ".report.lock"):
         report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
