@@ -4,8 +4,9 @@
 TD3 with ``policy_delay=1`` and no target noise) and one optimizer of the models' class per network, over
 the stacked tensors: Adam is elementwise, so one Adam over a stack is one Adam per seed. :meth:`StackedTD3.train`
 does what ``TD3.train`` does for every model, in the same order and with each seed's own random streams, and
-then writes the new weights and optimizer states back into the models, so that they can act, be evaluated
-and be saved as ordinary SB3 models between two calls.
+then writes the new weights back into the models, so that they can act, be evaluated and be saved as ordinary
+SB3 models between two calls; each model's optimizer state follows when it is read (``state_dict``, as a save
+reads it) and when the group is closed.
 """
 
 from __future__ import annotations
