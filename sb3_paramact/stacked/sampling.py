@@ -24,19 +24,20 @@ Batch = dict[str, th.Tensor]
 FIELDS = ("observations", "actions", "next_observations", "dones", "rewards")
 
 
-def replay_indices(buffer: ReplayBuffer, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """The batch and environment indices ``buffer.sample(batch_size)`` draws, from the global numpy stream.
+def replay_indices(buffer: ReplayBuffer, batch_size: int) -> np.ndarray:
+    """The batch indices ``buffer.sample(batch_size)`` draws, from the global numpy stream.
 
     The same calls in the same order as SB3's ``ReplayBuffer.sample`` and ``_get_samples``, so that the stream
-    is left as SB3 leaves it.
+    is left as SB3 leaves it: its environment indices are drawn too, and dropped (the engine trains one
+    environment per seed, ``check_models``, so they are all 0).
     """
     if buffer.optimize_memory_usage and buffer.full:  # SB3 skips the row at ``pos``: its next_obs is gone
         batch_inds = (np.random.randint(1, buffer.buffer_size, size=batch_size) + buffer.pos) % buffer.buffer_size
     else:
         upper_bound = buffer.buffer_size if buffer.full else buffer.pos
         batch_inds = np.random.randint(0, upper_bound, size=batch_size)
-    env_indices = np.random.randint(0, high=buffer.n_envs, size=(len(batch_inds),))
-    return batch_inds, env_indices
+    np.random.randint(0, high=buffer.n_envs, size=(len(batch_inds),))
+    return batch_inds
 
 
 class _Rows:
@@ -52,10 +53,8 @@ class _Rows:
         self.rewards = np.empty((steps, n, batch_size), first.rewards.dtype)
 
     def gather(self, buffer: ReplayBuffer, k: int, i: int, batch_inds: np.ndarray) -> None:
-        """Step ``k``'s rows of seed ``i``: what ``_get_samples(batch_inds)`` returns, before its normalisation.
-
-        The engine trains one environment per seed, so every environment index SB3 draws is 0.
-        """
+        """Step ``k``'s rows of seed ``i``: what ``_get_samples(batch_inds)`` returns (environment 0), before its
+        normalisation."""
         np.take(buffer.observations[:, 0], batch_inds, axis=0, out=self.obs[k, i])
         if buffer.optimize_memory_usage:
             next_inds = (batch_inds + 1) % buffer.buffer_size
@@ -96,14 +95,11 @@ def draw_batches(
         return _sb3_batches(models, seeds, streams, gradient_steps, batch_size)
     buffers: list[ReplayBuffer] = [model.replay_buffer for model in models]  # type: ignore[misc]
     rows = _Rows(buffers, gradient_steps, batch_size)
-    noise = th.empty(rows.actions.shape, dtype=th.from_numpy(rows.actions[:0]).dtype)
+    noise = th.empty_like(th.from_numpy(rows.actions))
     for j, (i, model, buffer) in enumerate(zip(seeds, models, buffers, strict=True)):
         with streams.active(i):
             for k in range(gradient_steps):
-                batch_inds, env_indices = replay_indices(buffer, batch_size)
-                if env_indices.any():
-                    raise ValueError(f"the stacked engine trains one environment per seed, got {buffer.n_envs}")
-                rows.gather(buffer, k, j, batch_inds)
+                rows.gather(buffer, k, j, replay_indices(buffer, batch_size))
             for k in range(gradient_steps):
                 noise[k, j].normal_(0, model.target_policy_noise)
     fields = rows.tensors()
