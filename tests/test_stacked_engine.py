@@ -255,3 +255,38 @@ def test_optimizer_states_reach_the_models_when_read_or_closed() -> None:
     group.train(gradient_steps=1, batch_size=32)  # closed: the models' optimizers are no longer written
     after = models[0].critic.optimizer.state_dict()["state"][0]["exp_avg"]
     assert th.equal(after, before) and not th.equal(stacked[0], before)
+
+
+def test_a_group_refuses_a_tensor_frozen_in_some_models_only() -> None:
+    models = [_filled("ddpg", "ParamTanhPolicy", s) for s in range(2)]
+    streams = SeedStreams()
+    for _ in models:
+        streams.capture()
+    group = StackedTD3(models, streams)
+    group.train(gradient_steps=1, batch_size=32)
+    first = next(iter(models[1].actor.parameters()))
+    first.requires_grad_(False)
+    with pytest.raises(ValueError, match="trains in some models and not in others"):
+        group.train(gradient_steps=1, batch_size=32)
+    next(iter(models[0].actor.parameters())).requires_grad_(False)
+    group.train(gradient_steps=1, batch_size=32)  # frozen in both: the stacked tensor is frozen too
+    assert not next(iter(group.actor.params.values())).requires_grad
+
+
+def test_a_weight_changed_in_one_model_reaches_only_its_seed_of_the_stack() -> None:
+    models = [_filled("ddpg", "ClassicTanhPolicy", s) for s in range(3)]
+    streams = SeedStreams()
+    for _ in models:
+        streams.capture()
+    group = StackedTD3(models, streams)
+    group.train(gradient_steps=1, batch_size=32)
+    before = {name: tensor.detach().clone() for name, tensor in group.critic.params.items()}
+    name, stacked = next(iter(group.critic.params.items()))
+    with th.no_grad():
+        next(iter(models[2].critic.parameters())).fill_(0.5)  # what a callback may do between two updates
+    group.critic.copy_from_modules()
+    assert th.equal(stacked[2], th.full_like(stacked[2], 0.5))
+    assert th.equal(stacked[:2], before[name][:2])
+    for other, tensor in group.critic.params.items():
+        if other != name:
+            assert th.equal(tensor, before[other])

@@ -158,8 +158,12 @@ class StackedModule:
         #: Seed i's own parameters, in ``names`` order, and the stacked slices they are synced from.
         self._own: list[list[th.Tensor]] = [[params[name] for name in self.names] for params in named]
         self._slices = [[self.params[name][i] for name in self.names] for i in range(len(self.modules))]
-        #: Each module's tensors' versions when the stack and the module were last made equal.
-        self._written = [self._versions(i) for i in range(len(self.modules))]
+        #: Every seed's own parameters and slices in one list each: one copy call for the whole stack.
+        self._all_own = [tensor for own in self._own for tensor in own]
+        self._all_slices = [tensor for slices in self._slices for tensor in slices]
+        #: The versions of ``_all_own``'s tensors when the stack and the modules were last made equal.
+        self._written = self._versions()
+        self._flags: list[bool] | None = None
 
     def __len__(self) -> int:
         return len(self.modules)
@@ -176,9 +180,25 @@ class StackedModule:
         """Seed ``i``'s module's own parameters, in ``names`` order."""
         return self._own[i]
 
-    def _versions(self, i: int) -> list[int]:
+    def follow_requires_grad(self) -> None:
+        """Give each stacked tensor its modules' ``requires_grad`` (a lock schedule may change it).
+
+        :raises ValueError: if a tensor trains in some modules and not in others
+        """
+        flags = [tensor.requires_grad for tensor in self._all_own]
+        if flags == self._flags:
+            return
+        per_seed = len(self.names)
+        for index, (name, tensor) in enumerate(self.params.items()):
+            column = set(flags[index::per_seed])
+            if len(column) > 1:
+                raise ValueError(f"{name} trains in some models and not in others: a group trains alike")
+            tensor.requires_grad_(column.pop())
+        self._flags = flags
+
+    def _versions(self) -> list[int]:
         # torch counts every in-place change of a tensor in its version counter.
-        return [tensor._version for tensor in self._own[i]]
+        return [tensor._version for tensor in self._all_own]
 
     def copy_from_modules(self) -> None:
         """Write into the stack the modules' values that changed since :meth:`copy_to_modules` (a callback's work).
@@ -186,15 +206,19 @@ class StackedModule:
         Each module's tensors are compared by torch's version counter, which every in-place change advances, so
         modules that nothing touched cost no copy.
         """
+        now = self._versions()
+        if now == self._written:
+            return
+        per_seed = len(self.names)
         with th.no_grad():
             for i in range(len(self)):
-                if self._written[i] != self._versions(i):
+                part = slice(i * per_seed, (i + 1) * per_seed)
+                if now[part] != self._written[part]:
                     th._foreach_copy_(self._slices[i], self._own[i])
-                    self._written[i] = self._versions(i)
+        self._written = now
 
     def copy_to_modules(self) -> None:
         """Write the stacked values into the modules."""
         with th.no_grad():
-            for i in range(len(self)):
-                th._foreach_copy_(self._own[i], self._slices[i])
-                self._written[i] = self._versions(i)
+            th._foreach_copy_(self._all_own, self._all_slices)
+        self._written = self._versions()

@@ -221,13 +221,7 @@ class StackedTD3:
     def _follow_frozen(self) -> None:
         """Give each stacked tensor the ``requires_grad`` of the models' (a lock schedule may change it)."""
         for stack in (self.actor, self.critic):
-            for index, tensor in enumerate(stack.params.values()):
-                flags = {stack.own(i)[index].requires_grad for i in range(len(stack))}
-                if len(flags) > 1:
-                    raise ValueError(
-                        f"{stack.names[index]} trains in some models and not in others: a group trains alike"
-                    )
-                tensor.requires_grad_(flags.pop())
+            stack.follow_requires_grad()
 
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``TD3.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
@@ -307,9 +301,8 @@ class StackedTD3:
 
 
 def _polyak(source: StackedModule, target: StackedModule, tau: float) -> None:
-    """SB3's ``polyak_update`` (the same two in-place operations), on the stacked tensors."""
+    """SB3's ``polyak_update`` (the same two in-place operations per tensor), on the stacked tensors at once."""
+    targets = list(target.params.values())
     with th.no_grad():
-        for name, param in source.params.items():
-            target_param = target.params[name]
-            target_param.mul_(1 - tau)
-            th.add(target_param, param, alpha=tau, out=target_param)
+        th._foreach_mul_(targets, 1 - tau)
+        th._foreach_add_(targets, [source.params[name] for name in target.params], alpha=tau)
