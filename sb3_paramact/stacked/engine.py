@@ -20,6 +20,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 
+from sb3_paramact.stacked.allocator import keep_freed_memory
 from sb3_paramact.stacked.collect import collect
 from sb3_paramact.stacked.streams import SeedStreams
 from sb3_paramact.stacked.update import StackedTD3, check_models
@@ -38,25 +39,40 @@ class StackedEngine:
     :param streams: Their random streams, ``streams`` index ``i`` for ``models[i]``
     :param batched_actions: Act for all seeds with one pass of the stacked actor
         (:mod:`~sb3_paramact.stacked.collect`); False runs SB3's own ``collect_rollouts`` per model
+    :param tune_allocator: Let the process keep the memory it frees (glibc's malloc thresholds, process-wide:
+        :func:`~sb3_paramact.stacked.allocator.keep_freed_memory`) when :meth:`learn` starts; the same numbers,
+        fewer page faults. False leaves the C library's allocator as it is
     """
 
-    def __init__(self, models: Sequence[TD3], streams: SeedStreams, batched_actions: bool = True) -> None:
+    def __init__(
+        self,
+        models: Sequence[TD3],
+        streams: SeedStreams,
+        batched_actions: bool = True,
+        tune_allocator: bool = True,
+    ) -> None:
         check_models(models)
         if len(streams) != len(models):
             raise ValueError(f"streams holds {len(streams)} seeds for {len(models)} models")
         self.models = list(models)
         self.streams = streams
         self.batched_actions = batched_actions
+        self.tune_allocator = tune_allocator
 
     @classmethod
     def build(
-        cls, make_model: Callable[[int], TD3], seeds: Sequence[int], batched_actions: bool = True
+        cls,
+        make_model: Callable[[int], TD3],
+        seeds: Sequence[int],
+        batched_actions: bool = True,
+        tune_allocator: bool = True,
     ) -> StackedEngine:
         """Build ``make_model(seed)`` for each seed, keeping each one's random streams as its build left them.
 
         :param make_model: Builds the model of a seed, e.g. ``lambda s: DDPG("ParamTanhPolicy", env_id, seed=s)``
         :param seeds: The seeds, distinct
         :param batched_actions: As in the constructor
+        :param tune_allocator: As in the constructor
         :raises ValueError: if ``seeds`` is empty or repeats a seed
         """
         seeds = list(seeds)
@@ -68,7 +84,7 @@ class StackedEngine:
             for seed in seeds:
                 models.append(make_model(seed))
                 streams.capture()
-        return cls(models, streams, batched_actions)
+        return cls(models, streams, batched_actions, tune_allocator)
 
     def learn(
         self,
@@ -94,6 +110,8 @@ class StackedEngine:
         names = [tb_log_name] * n if isinstance(tb_log_name, str) else list(tb_log_name)
         if len(names) != n:
             raise ValueError(f"tb_log_name must be one name or one per model ({n}), got {len(names)}")
+        if self.tune_allocator:
+            keep_freed_memory()
         with SeedStreams.kept():
             self._learn(total_timesteps, given, log_interval, names, reset_num_timesteps)
         return self.models

@@ -1,0 +1,40 @@
+"""Let the process keep the memory it frees, so that the stacked update's large tensors do not fault pages in.
+
+A stacked update allocates and frees tensors N times the size of one seed's, dozens per step (at N = 16 and
+``[64, 64]``, activations of 1 MB). glibc's malloc maps blocks above its mmap threshold afresh and hands the top of
+its heap back to the system above its trim threshold, so such tensors come back as new pages, each one faulted
+in and zeroed by the kernel: about 450 minor page faults per update at N = 16 (``benchmarks/stacked_seeds.py``
+prints them). With both thresholds raised, freed blocks are reused and an update faults a handful of pages.
+The numbers computed are the same; only where the memory comes from changes. SB3 training one seed allocates
+tensors below the thresholds and faults less than one page per step either way.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import platform
+
+#: glibc's ``mallopt`` parameters (malloc.h).
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+#: Blocks up to this size come from the heap (glibc's largest mmap threshold on 64-bit systems).
+MMAP_THRESHOLD = 32 * 2**20
+#: Freed memory at the top of the heap that the process keeps before giving it back.
+TRIM_THRESHOLD = 512 * 2**20
+
+
+def keep_freed_memory() -> bool:
+    """Raise glibc malloc's mmap and trim thresholds for this process; return whether they were set.
+
+    Process-wide and not undone (malloc then keeps its thresholds fixed instead of adjusting them): later blocks of
+    up to :data:`MMAP_THRESHOLD` come from the heap, and up to :data:`TRIM_THRESHOLD` of freed memory stays with the
+    process. False, changing nothing, where the C library is not glibc (musl, macOS, Windows).
+    """
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
