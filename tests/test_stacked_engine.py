@@ -237,12 +237,17 @@ def test_a_callback_that_freezes_and_copies_weights_counts_as_under_learn() -> N
         assert _max_difference(model, reference) < 1e-4
 
 
-def test_optimizer_states_reach_the_models_when_read_or_closed() -> None:
-    models = [_filled("td3", "ParamTanhPolicy", s) for s in range(2)]
+def _group(models: list[Any]) -> StackedTD3:
+    """A stacked group of ``models``, each with the global random streams as they are now."""
     streams = SeedStreams()
     for _ in models:
         streams.capture()
-    group = StackedTD3(models, streams)
+    return StackedTD3(models, streams)
+
+
+def test_optimizer_states_reach_the_models_when_read_or_closed() -> None:
+    models = [_filled("td3", "ParamTanhPolicy", s) for s in range(2)]
+    group = _group(models)
     group.train(gradient_steps=3, batch_size=32)
     stacked = group.critic_optimizer.state[next(iter(group.critic.params.values()))]["exp_avg"]
     read = models[1].critic.optimizer.state_dict()["state"][0]["exp_avg"]  # a save reads it this way
@@ -259,10 +264,7 @@ def test_optimizer_states_reach_the_models_when_read_or_closed() -> None:
 
 def test_a_group_refuses_a_tensor_frozen_in_some_models_only() -> None:
     models = [_filled("ddpg", "ParamTanhPolicy", s) for s in range(2)]
-    streams = SeedStreams()
-    for _ in models:
-        streams.capture()
-    group = StackedTD3(models, streams)
+    group = _group(models)
     group.train(gradient_steps=1, batch_size=32)
     first = next(iter(models[1].actor.parameters()))
     first.requires_grad_(False)
@@ -275,10 +277,7 @@ def test_a_group_refuses_a_tensor_frozen_in_some_models_only() -> None:
 
 def test_a_weight_changed_in_one_model_reaches_only_its_seed_of_the_stack() -> None:
     models = [_filled("ddpg", "ClassicTanhPolicy", s) for s in range(3)]
-    streams = SeedStreams()
-    for _ in models:
-        streams.capture()
-    group = StackedTD3(models, streams)
+    group = _group(models)
     group.train(gradient_steps=1, batch_size=32)
     before = {name: tensor.detach().clone() for name, tensor in group.critic.params.items()}
     name, stacked = next(iter(group.critic.params.items()))
