@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import platform
 import subprocess
 import sys
@@ -15,13 +16,24 @@ glibc = pytest.mark.skipif(
     platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="the setting is glibc's malloc"
 )
 
-#: Faults per round of eight 1 MiB tensors made and freed, in a fresh process, after ``keep_freed_memory`` or not.
+#: In a fresh process, after ``keep_freed_memory`` or not: whether a 24 MiB tensor is a block of its own mapped
+#: from the system (glibc's ``mallinfo2().hblks``), and the page faults per round of eight 1 MiB tensors made and
+#: freed (8 x 256 pages touched per round).
 PROBE = """
-import resource, sys
+import ctypes, json, resource, sys
 import torch as th
 from sb3_paramact.stacked.allocator import keep_freed_memory
 if sys.argv[1] == "tuned":
     assert keep_freed_memory()
+class Info(ctypes.Structure):
+    names = "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost"
+    _fields_ = [(name, ctypes.c_size_t) for name in names.split()]
+mallinfo2 = ctypes.CDLL(None).mallinfo2
+mallinfo2.restype = Info
+before = mallinfo2().hblks
+large = th.ones(6 * 2**18)
+mapped = mallinfo2().hblks - before
+del large
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(5):
@@ -31,20 +43,24 @@ start = faults()
 for _ in range(50):
     blocks = [th.ones(2**18) for _ in range(8)]
     del blocks
-print((faults() - start) / 50)
+print(json.dumps({"mapped": mapped, "faults": (faults() - start) / 50}))
 """
 
 
-def _faults_per_round(mode: str) -> float:
+def _probe(mode: str) -> dict[str, float]:
     out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True).stdout
-    return float(out.strip().splitlines()[-1])
+    return json.loads(out.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 
 @glibc
-def test_freed_blocks_are_reused_instead_of_faulted_in_again() -> None:
-    default, tuned = _faults_per_round("default"), _faults_per_round("tuned")
-    assert default > 200  # glibc hands 1 MiB blocks back and faults their 256 pages in again (measured 2016)
-    assert tuned < 0.1 * default  # measured 0
+def test_large_blocks_come_from_the_heap_and_freed_ones_are_reused() -> None:
+    default, tuned = _probe("default"), _probe("tuned")
+    # glibc maps a block this large from the system (its threshold starts at 128 KiB and adapts only to blocks
+    # freed before); kept, it comes from the heap
+    assert default["mapped"] == 1 and tuned["mapped"] == 0
+    # Without the setting the faults depend on the heap's layout (2016 per round measured, 0 in another process
+    # whose heap top was held by a later block); with it, freed memory is always reused.
+    assert tuned["faults"] < 0.05 * 8 * 256
 
 
 def test_the_engine_sets_it_when_learning_starts_unless_told_not_to(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -2,9 +2,10 @@
 
 A stacked update allocates and frees tensors N times the size of one seed's, dozens per step (at N = 16 and
 ``[64, 64]``, activations of 1 MB). glibc's malloc maps blocks above its mmap threshold afresh and hands the top of
-its heap back to the system above its trim threshold, so such tensors come back as new pages, each one faulted
-in and zeroed by the kernel: about 450 minor page faults per update at N = 16 (``benchmarks/stacked_seeds.py``
-prints them). With both thresholds raised, freed blocks are reused and an update faults a handful of pages.
+its heap back to the system above its trim threshold (whether it can depends on what lies above the freed block),
+so such tensors often come back as new pages, each one faulted in and zeroed by the kernel: about 550 minor page
+faults per update at N = 16 in the engine's processes measured (``benchmarks/stacked_allocator.py``). With both
+thresholds raised, blocks below 32 MiB come from the heap and freed ones are reused: a handful of faults.
 The numbers computed are the same; only where the memory comes from changes. SB3 training one seed allocates
 tensors below the thresholds and faults less than one page per step either way.
 """
