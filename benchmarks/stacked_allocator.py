@@ -18,6 +18,8 @@ import statistics
 import subprocess
 import sys
 
+from sb3_paramact.stacked.allocator import on_glibc
+
 #: What one process runs: argv is N, env id, net, tune (0/1), updates; prints {"ms": ..., "faults": ...}.
 PROBE = """
 import json, resource, sys, time
@@ -77,7 +79,7 @@ def main() -> None:
         if not n_text.isdigit() or int(n_text) < 1 or not env_id:
             parser.error(f"--cases takes N:env pairs with N >= 1, got {case!r}")
         cases.append((int(n_text), env_id))
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+    if not on_glibc():
         parser.exit(1, "the allocator setting is glibc's: nothing to compare on this system\n")
     machine = platform.processor() or platform.machine()
     print(f"{machine}, one thread; net {args.net}; ms and minor page faults per update, median of {args.repeats}")

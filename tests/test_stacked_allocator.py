@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import platform
 import subprocess
 import sys
 from typing import Any
@@ -11,10 +10,9 @@ from typing import Any
 import pytest
 
 from sb3_paramact.stacked import StackedEngine, engine
+from sb3_paramact.stacked.allocator import on_glibc
 
-glibc = pytest.mark.skipif(
-    platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="the setting is glibc's malloc"
-)
+glibc = pytest.mark.skipif(not on_glibc(), reason="the setting is glibc's malloc")
 
 #: In a fresh process, after ``keep_freed_memory`` or not: whether a 24 MiB tensor is a block of its own mapped
 #: from the system (glibc's ``mallinfo2().hblks``), and the page faults per round of eight 1 MiB tensors made and

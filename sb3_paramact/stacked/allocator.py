@@ -24,6 +24,11 @@ MMAP_THRESHOLD = 32 * 2**20
 TRIM_THRESHOLD = 512 * 2**20
 
 
+def on_glibc() -> bool:
+    """Whether this process runs on Linux with glibc, whose malloc :func:`keep_freed_memory` sets."""
+    return platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+
+
 def keep_freed_memory() -> bool:
     """Raise glibc malloc's mmap and trim thresholds for this process; return whether they were set.
 
@@ -31,7 +36,7 @@ def keep_freed_memory() -> bool:
     up to :data:`MMAP_THRESHOLD` come from the heap, and up to :data:`TRIM_THRESHOLD` of freed memory stays with the
     process. False, changing nothing, where the C library is not glibc (musl, macOS, Windows).
     """
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+    if not on_glibc():
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt
