@@ -145,26 +145,41 @@ def test_the_monte_carlo_bootstrap_agrees_with_the_enumerated_one_within_its_err
     assert abs(sampled.low - exact.low) <= sampled.error and abs(sampled.high - exact.high) <= sampled.error
 
 
-def test_printed_bootstrap_digits_do_not_move_between_bootstrap_seeds() -> None:
+def test_printed_bootstrap_ends_move_at_most_one_in_their_last_digit_between_bootstrap_seeds() -> None:
     rng = np.random.default_rng(7)
     for n in (9, 12, 20):  # beyond enumeration: Monte-Carlo bootstraps
         a, b = rng.normal(150.0, 30.0, n), rng.normal(140.0, 30.0, n)
         for kind in ("iqm", "p"):
             first = iqm_interval(a) if kind == "iqm" else probability_of_improvement(a, b)
             decimals = stable_decimals(first, 2)
+            assert decimals >= 0  # errors here are below 1 (IQM) and 0.01 (P): at least whole numbers
             for seed in (1, 2, 3, 4):
                 again = iqm_interval(a, seed=seed) if kind == "iqm" else probability_of_improvement(a, b, seed=seed)
                 assert abs(again.low - first.low) <= first.error and abs(again.high - first.high) <= first.error
-                assert [round(v, decimals) for v in again[1:3]] == [round(v, decimals) for v in first[1:3]]
+                for end, end_again in zip(first[1:3], again[1:3]):
+                    units = abs(round(end_again, decimals) - round(end, decimals)) * 10**decimals
+                    assert units <= 1 + 1e-6, (kind, n, seed, end, end_again, decimals)
 
 
-def test_stable_decimals_drop_the_digits_the_monte_carlo_error_reaches() -> None:
+def test_stable_decimals_keep_the_digits_the_monte_carlo_error_moves_by_at_most_one() -> None:
     assert stable_decimals(BootstrapInterval(1.0, 0.5, 2.0, 0.0), 2) == 2
-    assert stable_decimals(BootstrapInterval(1.0, 0.456, 2.0, 0.004), 2) == 1  # 0.452..0.460: 0.45 or 0.46
-    assert stable_decimals(BootstrapInterval(1.0, 0.46, 2.0, 0.02), 2) == 0  # 0.44..0.48: 0.4 or 0.5
-    assert stable_decimals(BootstrapInterval(1.0, 158.6, 170.0, 0.5), 2) == -1  # 158.1..159.1: 160
+    assert stable_decimals(BootstrapInterval(1.0, 0.456, 2.0, 0.004), 2) == 2  # 0.452..0.460: 0.45 or 0.46
+    assert stable_decimals(BootstrapInterval(1.0, 0.456, 2.0, 0.01 + 1e-17), 2) == 2  # one unit, float noise
+    assert stable_decimals(BootstrapInterval(1.0, 0.46, 2.0, 0.02), 2) == 1  # 0.44..0.48: 0.4 or 0.5
+    assert stable_decimals(BootstrapInterval(1.0, 158.6, 170.0, 0.5), 2) == 0  # 158.1..159.1: 158 or 159
+    assert stable_decimals(BootstrapInterval(1.0, 158.6, 170.0, 3.0), 2) == -1  # 155.6..161.6: 160
     assert format_decimals(158.6, -1) == "160" and format_decimals(0.456, 2) == "0.46"
     assert stable_decimals(BootstrapInterval(1.0, math.nan, math.nan, math.nan), 4) == 4
+    assert stable_decimals(BootstrapInterval(1.0, 0.0, 1.0, math.inf), 2) == -10
+
+
+def test_an_end_near_a_rounding_boundary_keeps_the_interval_digits_and_the_exact_point() -> None:
+    # LunarLander's P(param better) at 15 seeds per variant: the low end 0.347 lies within its error of
+    # 0.345 and 0.35, which once collapsed the printed interval to "1 [0, 1]".
+    interval = BootstrapInterval(0.56, 0.3466666666666667, 0.7733333333333333, 0.004444444444444473)
+    decimals = stable_decimals(interval, 2)
+    assert decimals == 2
+    assert [format_decimals(v, decimals) for v in interval[:3]] == ["0.56", "0.35", "0.77"]
 
 
 def test_welch_interval_by_hand() -> None:

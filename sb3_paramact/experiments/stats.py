@@ -329,21 +329,19 @@ def probability_of_improvement(
 
 
 def stable_decimals(interval: BootstrapInterval, most: int) -> int:
-    """Decimals (at most ``most``; negative: tens, hundreds, ...) at which the interval's ends print the same
-    anywhere within their Monte-Carlo error.
+    """Decimals (at most ``most``; negative: tens, hundreds, ...) whose last digit the interval's Monte-Carlo
+    error moves by at most one.
 
-    Another bootstrap seed moves an end by less than its ``error`` (almost always); at these decimals such
-    a move leaves the printed digits as they are.
+    The most decimals at which ``error`` is no more than one unit of the last one. Another bootstrap seed
+    moves an end by less than its ``error`` (almost always), so the end printed at these decimals changes by
+    at most one in its last digit; the point (exact, not Monte-Carlo) is printed at the same decimals.
     """
     if math.isnan(interval.error):
         return most
-    for decimals in range(most, -10, -1):
-        if all(
-            round(end - interval.error, decimals) == round(end, decimals) == round(end + interval.error, decimals)
-            for end in (interval.low, interval.high)
-        ):
-            return decimals
-    return -10
+    decimals = most
+    while decimals > -10 and interval.error > 10.0**-decimals * (1.0 + 1e-9):
+        decimals -= 1
+    return decimals
 
 
 def format_decimals(value: float, decimals: int) -> str:

@@ -170,7 +170,7 @@ def _interval(point: float, low: float, high: float, digits: int = 2) -> str:
 
 
 def _bootstrap(interval: Sequence[float], most: int = 2) -> str:
-    """A bootstrap interval printed to the decimals its Monte-Carlo error leaves stable."""
+    """A bootstrap interval printed to the decimals whose last digit its Monte-Carlo error moves by at most one."""
     point, low, high, error = interval
     decimals = stable_decimals(BootstrapInterval(point, low, high, error), most)
     return f"{format_decimals(point, decimals)} [{format_decimals(low, decimals)}, {format_decimals(high, decimals)}]"
@@ -337,8 +337,9 @@ def write_report(
         "paper's Tables 1 and 2). IQM, probability of improvement and the Welch test use one score per "
         "training seed (its best model's mean test reward), the unit that is independent. Smoothness is "
         "measured on the actions scaled to [-1, 1], per test episode. A bootstrap interval is printed to the "
-        "digits its Monte-Carlo error leaves unchanged under another bootstrap seed (the bootstrap is "
-        "enumerated exactly where the seeds are few).",
+        "decimals whose last digit another bootstrap seed moves by at most one (its Monte-Carlo error is "
+        "at most one unit there; the bootstrap is enumerated exactly, with no such error, where the seeds "
+        "are few).",
         "",
     ]
     lines += verdicts_section(summaries)
