@@ -21,7 +21,6 @@ import signal
 import socket
 import sys
 import threading
-import traceback
 from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,8 +28,9 @@ from typing import Any, Protocol, TextIO
 
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.claiming import Schedule
+from sb3_paramact.experiments.common.execution import Execute, RunOutput, safe_execute
 from sb3_paramact.experiments.common.pool import run_pool
-from sb3_paramact.experiments.common.progress import Progress, StepReporter, StepSink
+from sb3_paramact.experiments.common.progress import Progress
 from sb3_paramact.experiments.common.records import RunStore, WriteFailed, atomic_write_text
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
@@ -46,27 +46,6 @@ class Task(Protocol):
 
     @property
     def total_steps(self) -> int: ...
-
-
-@dataclass
-class RunOutput:
-    """What a finished (or failed) task hands back to the driver.
-
-    :param run_id: The task's id
-    :param record: Its record (:func:`~sb3_paramact.experiments.common.records.make_record`); None if it failed
-    :param files: Relative path -> content, written under the output folder before the record
-    :param error: The traceback of a failed task
-    """
-
-    run_id: str
-    record: dict[str, Any] | None
-    files: dict[str, bytes] = field(default_factory=dict)
-    error: str | None = None
-    #: A group task's outputs, one per member (then this output's own record and files are empty).
-    parts: list[RunOutput] = field(default_factory=list)
-
-
-Execute = Callable[[Any, StepReporter], RunOutput]
 
 
 class GroupTask(Protocol):
@@ -154,17 +133,6 @@ class GridResult:
 
 def ray_missing_message() -> str:
     return "the ray backend needs Ray: pip install 'sb3-paramact[ray]' (or pip install 'ray[default]')"
-
-
-def safe_execute(execute: Execute, task: Any, sink: StepSink | None) -> RunOutput:
-    """Run ``execute`` in a worker with one torch thread; a failure comes back as ``RunOutput.error``."""
-    import torch as th
-
-    th.set_num_threads(1)
-    try:
-        return execute(task, StepReporter(sink, task.run_id))
-    except Exception:  # a group's failure is each member's: the driver's schedule knows the members
-        return RunOutput(task.run_id, None, error=traceback.format_exc())
 
 
 def _drain(sink: Any, progress: Progress) -> None:

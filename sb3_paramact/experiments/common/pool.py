@@ -17,13 +17,11 @@ import threading
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sb3_paramact.experiments.common import scratch
+from sb3_paramact.experiments.common.execution import RunOutput, safe_execute
 from sb3_paramact.experiments.common.progress import Progress
-
-if TYPE_CHECKING:
-    from sb3_paramact.experiments.common.backends import RunOutput
 
 #: Seconds a stopped worker has to exit before it is killed.
 STOP_SECONDS = 10.0
@@ -61,8 +59,6 @@ def worker_main(conn: Connection, lifeline: Connection, execute: Callable[..., R
     :param lifeline: Read end of the lifeline (see the module's docstring)
     :param execute: ``execute(task, reporter) -> RunOutput``
     """
-    from sb3_paramact.experiments.common.backends import safe_execute
-
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, _on_signal)
     threading.Thread(target=_watch, args=(lifeline,), daemon=True).start()
@@ -89,8 +85,6 @@ class _Worker:
 
 
 def _died(worker: _Worker) -> RunOutput:
-    from sb3_paramact.experiments.common.backends import RunOutput
-
     worker.process.join(STOP_SECONDS)
     code = worker.process.exitcode
     how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
