@@ -2,15 +2,32 @@
 
 from __future__ import annotations
 
+import ast
+import contextlib
+import importlib
+import importlib.util
+import inspect
+import re
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3 import TD3
 from stable_baselines3.common.logger import HumanOutputFormat
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecTransposeImage
 
+import sb3_paramact
 from sb3_paramact import ParamTanhPolicy
-from sb3_paramact.common.sb3_compat import PRIVATE_MEMBERS, keep_float64_observations, require, stdout_key, wrap_env
+from sb3_paramact.common.sb3_compat import (
+    PRIVATE_MEMBERS,
+    PRIVATE_NAMES,
+    keep_float64_observations,
+    require,
+    stdout_key,
+    wrap_env,
+)
 
 
 class ImageEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -66,3 +83,70 @@ def test_float64_observations_reach_the_features_extractor() -> None:
     keep_float64_observations(policy)
     assert policy.actor(obs).dtype == th.float64
     assert seen[-1] == th.float64
+
+
+#: Private names of the package's own that those libraries happen to use too (not SB3's members).
+OWN_NAMES = {
+    "_dtype": "ScaledActionWrapper's own attribute (common/wrappers.py)",
+    "_version": "ParamTanh's layout version and torch's tensor version counter",
+}
+LIBRARIES = ("stable_baselines3", "sb3_contrib", "rl_zoo3")
+
+
+def _private_names_used(root: Path) -> dict[str, set[str]]:
+    names: dict[str, set[str]] = {}
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            name = node.attr if isinstance(node, ast.Attribute) else getattr(node, "name", None)
+            if isinstance(name, str) and name.startswith("_") and not name.startswith("__"):
+                names.setdefault(name, set()).add(str(path.relative_to(root)))
+    for _owner, attribute, _parameters in PRIVATE_MEMBERS.values():  # the members require() reads by string
+        if attribute.startswith("_"):
+            names.setdefault(attribute, set()).add("common/sb3_compat.py")
+    return names
+
+
+def _library_source(library: str) -> str:
+    root = Path(importlib.import_module(library).__file__ or "").parent
+    return "\n".join(path.read_text(encoding="utf-8") for path in sorted(root.rglob("*.py")))
+
+
+def test_every_private_name_the_package_shares_with_sb3_is_listed() -> None:
+    used = _private_names_used(Path(sb3_paramact.__file__).parent)
+    sources = [_library_source(library) for library in LIBRARIES if importlib.util.find_spec(library)]
+    shared = {
+        name: files
+        for name, files in used.items()
+        if any(re.search(rf"(def {name}\b|\.{name}\b)", source) for source in sources)
+    }
+    unlisted = {name: sorted(files) for name, files in shared.items() if name not in PRIVATE_NAMES | OWN_NAMES}
+    assert not unlisted, f"list these in sb3_compat.PRIVATE_NAMES (or OWN_NAMES here): {unlisted}"
+
+
+def test_the_scan_sees_a_private_name_used_anywhere(tmp_path: Path) -> None:
+    (tmp_path / "m.py").write_text("def f(model):\n    return model._last_obs\n", encoding="utf-8")
+    assert _private_names_used(tmp_path)["_last_obs"] == {"m.py"}
+
+
+def _owner_has(owner: type, name: str) -> bool:
+    if hasattr(owner, name):
+        return True
+    # An instance attribute: assigned in the source of a class of the owner's MRO.
+    for cls in owner.__mro__:
+        with contextlib.suppress(OSError, TypeError):
+            if re.search(rf"self\.{name}\b\s*(:[^=]*)?[+\-]?=", inspect.getsource(cls)):
+                return True
+    return False
+
+
+@pytest.mark.parametrize("name", sorted(PRIVATE_NAMES))
+def test_every_listed_private_name_exists_in_the_installed_versions(name: str) -> None:
+    dotted, _why = PRIVATE_NAMES[name]
+    module, _, cls = dotted.rpartition(".")
+    owner = getattr(pytest.importorskip(module), cls)
+    assert _owner_has(owner, name), f"{dotted} has no {name} in the installed version"
+
+
+def test_a_missing_private_name_is_seen() -> None:
+    assert not _owner_has(HumanOutputFormat, "_no_such_member")
+    assert _owner_has(TD3, "_last_obs") and _owner_has(TD3, "_n_updates")

@@ -1,8 +1,10 @@
-"""The private members of SB3 that this package relies on, in one place, each checked when it is used.
+"""The private names of SB3, sb3-contrib and rl-zoo3 that this package touches, in one place.
 
-SB3 offers no public form of these; if a release renames or changes one, :func:`require` raises an
-error that says which member and what to do, instead of a confusing failure deep inside a run.
-``tests/test_sb3_compat.py`` exercises each one against the installed SB3.
+:data:`PRIVATE_NAMES` lists every one, with the class that owns it. ``tests/test_sb3_compat.py`` finds
+each private name the package's code uses that those libraries also use, and fails on one not listed; it also
+checks that every listed name still exists in the installed versions.
+The callable ones called from here go through :func:`require`: if a release renames or changes one, it raises
+an error that says which member and what to do, instead of a confusing failure deep inside a run.
 """
 
 from __future__ import annotations
@@ -24,6 +26,38 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 ModuleT = TypeVar("ModuleT", bound=nn.Module)
+
+_BASE = "stable_baselines3.common.base_class.BaseAlgorithm"
+_OFF_POLICY = "stable_baselines3.common.off_policy_algorithm.OffPolicyAlgorithm"
+_CALLBACK = "stable_baselines3.common.callbacks.BaseCallback"
+
+#: Private name -> the class that owns it (``module.Class``), and why the package touches it.
+PRIVATE_NAMES: dict[str, tuple[str, str]] = {
+    # Documented extension points: SB3's own subclasses and guides override these.
+    "_build": ("stable_baselines3.td3.policies.TD3Policy", "the head policies build their actors"),
+    "_get_constructor_parameters": ("stable_baselines3.common.policies.BaseModel", "head options survive save/load"),
+    "_update_features_extractor": ("stable_baselines3.common.policies.BaseModel", "the actors' features"),
+    "_setup_model": (_BASE, "the CAPS algorithms add their regulariser"),
+    "_init_callback": (_CALLBACK, "the callbacks' hooks"),
+    "_on_step": (_CALLBACK, "the callbacks' hooks"),
+    "_on_training_start": (_CALLBACK, "the callbacks' hooks"),
+    "_on_training_end": (_CALLBACK, "the callbacks' hooks"),
+    # Internals: the CAPS training steps and the stacked engine follow SB3's own train() and collection.
+    "_n_updates": (_BASE, "counted by the CAPS and stacked updates as SB3's train() counts it"),
+    "_update_learning_rate": (_BASE, "the CAPS and stacked updates step the schedules as SB3's train() does"),
+    "_vec_normalize_env": (_BASE, "replay samples normalised as SB3's train() normalises them"),
+    "_setup_learn": (_BASE, "the stacked engine starts each model's learn()"),
+    "_total_timesteps": (_BASE, "the stacked collection's progress"),
+    "_update_current_progress_remaining": (_BASE, "the stacked collection's schedules"),
+    "_update_info_buffer": (_BASE, "the stacked collection's episode statistics"),
+    "_last_obs": (_BASE, "the stacked collection's observations"),
+    "_episode_num": (_BASE, "the stacked collection's episode count"),
+    "_sample_action": (_OFF_POLICY, "the stacked collection's exploration"),
+    "_store_transition": (_OFF_POLICY, "the stacked collection's replay writes"),
+    "_wrap_env": (_BASE, "a VecEnv as SB3's algorithms build it"),
+    "_truncate": ("stable_baselines3.common.logger.HumanOutputFormat", "keys as SB3's stdout shows them"),
+    "_hyperparams": ("rl_zoo3.exp_manager.ExperimentManager", "the tuner reads the run's preprocessed settings"),
+}
 
 #: Private member -> the parameters (after ``self``) this package calls it with.
 PRIVATE_MEMBERS: dict[str, tuple[Any, str, tuple[str, ...]]] = {
