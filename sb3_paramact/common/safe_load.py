@@ -1,4 +1,4 @@
-"""Loading an SB3 model file of unknown origin without running code from it.
+"""Loading an SB3 model file of unknown origin without running code from it, and within limits.
 
 An SB3 ``.zip`` holds, beside the weights, a JSON ``data`` file in which every setting that is not plain
 JSON (the policy class, the spaces, schedules, ``policy_kwargs`` with classes in them, ...) is a
@@ -13,6 +13,11 @@ functions here never unpickle: they read
   features extractor) are taken from the text SB3 writes beside the pickle, and only if they are in
   :data:`KNOWN_CLASSES`. Anything else is refused with a ``ValueError``.
 
+Nor do they let a file exhaust the machine: each member's size is checked against limits before it is
+inflated (:mod:`sb3_paramact.common.model_zip`), the policy's size is counted on torch's meta device before
+it is built, and the replay buffer's size is bounded. Every value the loader uses is checked, and weights
+that are not finite are refused.
+
 The spaces come from the env you pass (their shapes are checked against the file), and the settings that a
 file holds only as pickles (``train_freq``, ``action_noise``, learning-rate schedules, ...) are not read:
 pass them as keyword arguments, as to the algorithm's constructor.
@@ -21,14 +26,17 @@ pass them as keyword arguments, as to the algorithm's constructor.
 from __future__ import annotations
 
 import base64
+import copy
 import inspect
 import io
-import json
+import math
 import pickle
 import pickletools
 import re
 import warnings
-import zipfile
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
 from operator import attrgetter
 from pathlib import Path
 from typing import Any
@@ -37,10 +45,19 @@ import gymnasium as gym
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor, NatureCNN
+from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_paramact._moved import current_module
+from sb3_paramact.common.model_zip import (
+    MAX_COMPRESSION_RATIO,
+    MAX_DATA_BYTES,
+    MAX_MEMBER_BYTES,
+    ModelZip,
+    ZipLimits,
+)
+from sb3_paramact.common.sb3_compat import require
 
 #: Classes that ``policy_kwargs`` may name (SB3 writes them as ``str(cls)`` beside the pickle).
 KNOWN_CLASSES: tuple[type, ...] = (
@@ -62,26 +79,87 @@ KNOWN_CLASSES: tuple[type, ...] = (
     NatureCNN,
     CombinedExtractor,
 )
+#: Default largest number of values in the policy a file may declare (its ``state_dict``, targets included).
+MAX_PARAMETERS = 50_000_000
+#: Default largest ``buffer_size`` (and ``batch_size``) taken from a file: ten times SB3's default.
+MAX_BUFFER_SIZE = 10_000_000
+# Bounds on what a file's policy_kwargs may nest or repeat, so that even counting its policy stays cheap.
+_MAX_DEPTH = 32
+_MAX_LAYERS = 100
+_MAX_CRITICS = 100
+# A pickled class reference takes about a hundred characters.
+_MAX_REFERENCE_CHARS = 4096
+
+
+def _number(value: float) -> str:
+    """``value`` as a reader writes it: ``10,000,000``, ``0``, ``0.5``."""
+    return f"{int(value):,}" if float(value).is_integer() else f"{value:g}"
+
+
+def _auto_coefficient(text: str) -> bool:
+    """Whether ``text`` is SAC's ``"auto"`` or ``"auto_<initial value>"`` with a positive value."""
+    if text == "auto":
+        return True
+    try:
+        return text.startswith("auto_") and 0 < float(text[len("auto_") :]) < math.inf
+    except ValueError:
+        return False
+
+
+@dataclass(frozen=True)
+class _Rule:
+    """The values a constructor setting may take in a file.
+
+    :param kind: ``bool``, ``int`` or ``float`` (a ``float`` setting takes an integer too)
+    :param low: The least value, if any
+    :param high: The greatest value, if any
+    :param word: Which strings it takes (such as SAC's ``"auto"``), if any
+    :param words: How to say them
+    """
+
+    kind: type
+    low: float | None = None
+    high: float | None = None
+    word: Callable[[str], bool] | None = None
+    words: str = ""
+
+    def describe(self, high: float | None) -> str:
+        """The allowed values, in words."""
+        if self.kind is bool:
+            return "true or false"
+        text = "an integer" if self.kind is int else "a finite number"
+        if self.low is not None and high is not None:
+            text += f" in [{_number(self.low)}, {_number(high)}]"
+        elif self.low is not None:
+            text += f" >= {_number(self.low)}"
+        return f"{self.words} or {text}" if self.words else text
+
+
+_AUTO = "'auto'"
+#: Constructor settings read from ``data`` when they are plain values, and what each may take.
+SETTING_RULES: dict[str, _Rule] = {
+    "learning_rate": _Rule(float, 0),
+    "buffer_size": _Rule(int, 1),
+    "learning_starts": _Rule(int, 0),
+    "batch_size": _Rule(int, 1),
+    "tau": _Rule(float, 0, 1),
+    "gamma": _Rule(float, 0, 1),
+    "gradient_steps": _Rule(int, -1),
+    "policy_delay": _Rule(int, 1),
+    "target_policy_noise": _Rule(float, 0),
+    "target_noise_clip": _Rule(float, 0),
+    "ent_coef": _Rule(float, 0, word=_auto_coefficient, words=f"{_AUTO}, 'auto_<positive number>'"),
+    "target_update_interval": _Rule(int, 1),
+    "target_entropy": _Rule(float, word=lambda text: text == "auto", words=_AUTO),
+    "use_sde": _Rule(bool),
+    "sde_sample_freq": _Rule(int, -1),
+    "use_sde_at_warmup": _Rule(bool),
+    "top_quantiles_to_drop_per_net": _Rule(int, 0),
+}
 #: Constructor settings read from ``data`` when they are plain numbers, strings or booleans.
-PLAIN_SETTINGS: tuple[str, ...] = (
-    "learning_rate",
-    "buffer_size",
-    "learning_starts",
-    "batch_size",
-    "tau",
-    "gamma",
-    "gradient_steps",
-    "policy_delay",
-    "target_policy_noise",
-    "target_noise_clip",
-    "ent_coef",
-    "target_update_interval",
-    "target_entropy",
-    "use_sde",
-    "sde_sample_freq",
-    "use_sde_at_warmup",
-    "top_quantiles_to_drop_per_net",
-)
+PLAIN_SETTINGS: tuple[str, ...] = tuple(SETTING_RULES)
+# Settings whose size the replay buffer's memory, or each sampled batch's, grows with.
+_BUFFER_BOUNDED = ("buffer_size", "batch_size")
 # Opcodes of a pickle that only names a global (``pickle.dumps(SomeClass)``): nothing is called.
 _REFERENCE_OPCODES = frozenset(
     {"PROTO", "FRAME", "SHORT_BINUNICODE", "BINUNICODE", "UNICODE", "MEMOIZE", "STACK_GLOBAL", "GLOBAL", "STOP"}
@@ -90,19 +168,37 @@ _CLASS_TEXT = re.compile(r"^<class '([\w.]+)'>$")
 _SB3_KEYS = (":type:", ":serialized:")
 
 
-def _is_plain(value: Any) -> bool:
-    """Whether ``value`` is JSON that SB3 wrote as it is (not a pickle wrapper)."""
-    if isinstance(value, dict):
-        return ":serialized:" not in value and all(_is_plain(v) for v in value.values())
-    if isinstance(value, list):
-        return all(_is_plain(v) for v in value)
-    return value is None or isinstance(value, bool | int | float | str)
+def _shown(value: Any) -> str:
+    """``repr(value)``, cut short: a hostile file's value may be a megabyte long."""
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:77]}..."
+
+
+def _first_line(error: BaseException) -> str:
+    lines = str(error).strip().splitlines()
+    return lines[0] if lines else type(error).__name__
+
+
+@contextmanager
+def _naming(path: str | Path) -> Iterator[None]:
+    """Make each ``ValueError`` raised inside name the file ``path``."""
+    try:
+        yield
+    except ValueError as error:
+        if str(path) in str(error):
+            raise
+        raise ValueError(f"{path}: {error}") from error
 
 
 def _global_reference(entry: Any, key: str) -> tuple[str, str]:
     """``(module, name)`` of a pickled ``entry`` that only references a global; ``ValueError`` for any other pickle."""
     if not isinstance(entry, dict) or not isinstance(entry.get(":serialized:"), str):
         raise ValueError(f"the file's {key!r} is not a pickled class reference")
+    if len(entry[":serialized:"]) > _MAX_REFERENCE_CHARS:
+        raise ValueError(
+            f"refusing the file: its {key!r} is a pickle of {len(entry[':serialized:']):,} characters, "
+            "longer than a class reference; loading it with SB3 would run it"
+        )
     try:  # genops only decodes the opcodes; nothing is run
         operations = list(pickletools.genops(base64.b64decode(entry[":serialized:"])))
     except Exception as error:
@@ -148,12 +244,62 @@ def _known_class(text: str, key: str) -> type:
     return by_text[text]
 
 
-def _policy_kwargs(entry: Any) -> dict[str, Any]:
-    """The file's ``policy_kwargs``: plain JSON as it is, classes only from :data:`KNOWN_CLASSES`."""
+def _check_plain(value: Any, field: str) -> None:
+    """Refuse anything in ``value`` but plain JSON of finite numbers, nested at most :data:`_MAX_DEPTH` deep."""
+    pending: list[tuple[str, Any, int]] = [(field, value, 0)]
+    while pending:  # a loop, not recursion: a file may nest as deep as the JSON parser follows
+        name, item, depth = pending.pop()
+        if depth > _MAX_DEPTH:
+            raise ValueError(f"the file's {field} nests deeper than {_MAX_DEPTH} levels")
+        if isinstance(item, dict):
+            if ":serialized:" in item:
+                raise ValueError(f"refusing the file: {name} is not plain JSON (it is a pickle)")
+            pending.extend((f"{name}[{key!r}]", entry, depth + 1) for key, entry in item.items())
+        elif isinstance(item, list):
+            pending.extend((f"{name}[{index}]", entry, depth + 1) for index, entry in enumerate(item))
+        elif isinstance(item, float) and not math.isfinite(item):
+            raise ValueError(f"the file's {name} is {item}; it must be a finite number")
+        elif not (item is None or isinstance(item, bool | int | float | str)):
+            raise ValueError(f"refusing the file: {name} is not plain JSON")
+
+
+def _is_count(value: Any, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= high
+
+
+def _check_sizes(kwargs: dict[str, Any], max_parameters: int) -> None:
+    """Refuse a ``net_arch`` or critic count that is not a small list of positive widths or a positive count."""
+    arch = kwargs.get("net_arch")
+    if arch is not None and not isinstance(arch, list | dict):
+        raise ValueError(
+            f"the file's policy_kwargs['net_arch'] is {_shown(arch)}; it must be a list of layer widths "
+            "or a dict of such lists, such as {'pi': [64, 64], 'qf': [64, 64]}"
+        )
+    lists = arch.items() if isinstance(arch, dict) else [(None, arch)] if arch is not None else []
+    for key, widths in lists:
+        field = "policy_kwargs['net_arch']" + (f"[{key!r}]" if key is not None else "")
+        if (
+            not isinstance(widths, list)
+            or len(widths) > _MAX_LAYERS
+            or not all(_is_count(width, max_parameters) for width in widths)
+        ):
+            raise ValueError(
+                f"the file's {field} is {_shown(widths)}; it must be a list of at most {_MAX_LAYERS} "
+                f"integers in [1, {max_parameters:,}] (max_parameters)"
+            )
+    for key, high in (("n_critics", _MAX_CRITICS), ("n_quantiles", max_parameters)):
+        if key in kwargs and not _is_count(kwargs[key], high):
+            raise ValueError(
+                f"the file's policy_kwargs[{key!r}] is {_shown(kwargs[key])}; it must be an integer in [1, {high:,}]"
+            )
+
+
+def _policy_kwargs(entry: Any, max_parameters: int) -> dict[str, Any]:
+    """The file's ``policy_kwargs``: plain JSON of finite numbers as it is, classes only from :data:`KNOWN_CLASSES`."""
     if entry is None:
         return {}
     if not isinstance(entry, dict):
-        raise ValueError(f"the file's policy_kwargs must be a dict, got {entry!r}")
+        raise ValueError(f"the file's policy_kwargs must be a dict, got {_shown(entry)}")
     kwargs: dict[str, Any] = {}
     for key, value in entry.items():
         if key in _SB3_KEYS:
@@ -161,32 +307,77 @@ def _policy_kwargs(entry: Any) -> dict[str, Any]:
         text = _CLASS_TEXT.match(value) if isinstance(value, str) else None
         if text is not None:
             kwargs[key] = _known_class(value, key)
-        elif _is_plain(value):
-            kwargs[key] = value
         else:
-            raise ValueError(f"refusing the file: policy_kwargs[{key!r}] is not plain JSON")
+            _check_plain(value, f"policy_kwargs[{key!r}]")
+            kwargs[key] = value
+    _check_sizes(kwargs, max_parameters)
     return kwargs
+
+
+def _checked_setting(key: str, value: Any, high: float | None) -> Any:
+    """``value`` of the setting ``key``, if :data:`SETTING_RULES` allows it (``high`` overrides the rule's)."""
+    rule = SETTING_RULES[key]
+    high = rule.high if high is None else high
+    if isinstance(value, str) and rule.word is not None and rule.word(value):
+        return value
+    if rule.kind is bool:
+        fits = isinstance(value, bool)
+    else:
+        kinds = int if rule.kind is int else int | float
+        fits = isinstance(value, kinds) and not isinstance(value, bool)
+        fits = fits and (isinstance(value, int) or math.isfinite(value))
+        fits = fits and (rule.low is None or value >= rule.low) and (high is None or value <= high)
+    if not fits:
+        raise ValueError(f"the file's {key} is {_shown(value)}; it must be {rule.describe(high)}")
+    return value
+
+
+def _file_settings(
+    data: dict[str, Any], accepted: Mapping[str, Any], given: Mapping[str, Any], max_buffer_size: int
+) -> dict[str, Any]:
+    """The plain settings of :data:`PLAIN_SETTINGS` that ``data`` holds, checked, but those the caller gives."""
+    settings: dict[str, Any] = {}
+    for key in PLAIN_SETTINGS:
+        if key not in accepted or key not in data or key in given:
+            continue
+        value = data[key]
+        if isinstance(value, dict) and ":serialized:" in value:
+            continue  # a pickle (a schedule, a numpy scalar): the caller passes it as a keyword argument
+        try:
+            settings[key] = _checked_setting(key, value, max_buffer_size if key in _BUFFER_BOUNDED else None)
+        except ValueError as error:
+            hint = f" (max_buffer_size; pass {key}=... or a larger max_buffer_size)" if key in _BUFFER_BOUNDED else ""
+            raise ValueError(f"{error}{hint}") from None
+    return settings
+
+
+def _counters(data: dict[str, Any]) -> dict[str, int]:
+    """The file's ``num_timesteps`` and SB3's update count, where it holds them."""
+    counters: dict[str, int] = {}
+    for key in ("num_timesteps", "_n_updates"):
+        value = data.get(key)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"the file's {key} is {_shown(value)}; it must be an integer >= 0")
+        counters[key] = value
+    return counters
 
 
 def _check_space(data: dict[str, Any], key: str, space: gym.Space) -> None:
     entry = data.get(key)
-    shape = entry.get("_shape") if isinstance(entry, dict) else None
-    if shape is not None and tuple(shape) != tuple(space.shape or ()):
+    if entry is None:
+        return
+    if not isinstance(entry, dict):
+        raise ValueError(f"the file's {key} is {_shown(entry)}, not a space as SB3 writes it")
+    shape = entry.get("_shape")
+    if shape is None:
+        return
+    sizes = isinstance(shape, list) and all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape)
+    if not sizes or len(shape) > _MAX_DEPTH:
+        raise ValueError(f"the file's {key}['_shape'] is {_shown(shape)}; it must be a list of integers >= 0")
+    if tuple(shape) != tuple(space.shape or ()):
         raise ValueError(f"the file's {key} has shape {tuple(shape)}, the env's has {space.shape}")
-
-
-def _read_zip(path: str | Path) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """The ``data`` JSON (not unpickled) and the raw ``.pth`` members of an SB3 file."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = archive.namelist()
-            data = json.loads(archive.read("data").decode()) if "data" in names else {}
-            tensors = {name[: -len(".pth")]: archive.read(name) for name in names if name.endswith(".pth")}
-    except zipfile.BadZipFile as error:
-        raise ValueError(f"{path} is not an SB3 model file (not a zip file)") from error
-    if not isinstance(data, dict):
-        raise ValueError(f"{path} is not an SB3 model file (its data is not a JSON object)")
-    return data, tensors
 
 
 def weights_only_reason(error: BaseException) -> str:
@@ -206,15 +397,60 @@ def _torch_load(blob: bytes, device: th.device, name: str = "the weights") -> An
         raise ValueError(
             f"torch.load(weights_only=True) refuses {name}: it holds more than tensors ({weights_only_reason(error)})"
         ) from None
+    except Exception as error:  # a damaged torch file raises anything from RuntimeError to EOFError
+        raise ValueError(f"torch.load(weights_only=True) cannot read {name}: {_first_line(error)}") from None
+
+
+def _check_finite(value: Any, member: str, path: str | Path) -> None:
+    """Refuse a NaN or an infinity in the tensors and numbers of ``value``, naming the entry that holds it."""
+    pending: list[tuple[str, Any]] = [("", value)]
+    while pending:
+        name, item = pending.pop()
+        if isinstance(item, th.Tensor):
+            finite = not (item.is_floating_point() or item.is_complex()) or bool(th.isfinite(item).all())
+        else:
+            finite = not isinstance(item, float) or math.isfinite(item)
+        if not finite:
+            raise ValueError(f"{path}: {member}'s {name.lstrip('.') or 'value'} holds NaN or infinite values")
+        if isinstance(item, dict):
+            pending.extend((f"{name}.{key}", entry) for key, entry in item.items())
+        elif isinstance(item, list | tuple):
+            pending.extend((f"{name}[{index}]", entry) for index, entry in enumerate(item))
+
+
+def _weights(archive: ModelZip, name: str, device: th.device) -> Any:
+    """The object saved in ``{name}.pth``, read within the archive's limits, with finite values only."""
+    member = f"{name}.pth"
+    value = _torch_load(archive.torch_blob(member), device, f"{member} of {archive.path}")
+    _check_finite(value, member, archive.path)
+    return value
+
+
+def _load_optimizer_state(optimizer: th.optim.Optimizer, state: Any) -> str | None:
+    """Load ``state`` into ``optimizer``; why it does not fit (``optimizer`` then unchanged), or ``None``."""
+    before = copy.deepcopy(optimizer.state_dict())
+    try:
+        optimizer.load_state_dict(state)
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as error:
+        return str(error)
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            entries = optimizer.state.get(parameter, {})
+            for key, value in entries.items() if isinstance(entries, dict) else ():
+                if isinstance(value, th.Tensor) and value.dim() > 0 and value.shape != parameter.shape:
+                    optimizer.load_state_dict(before)
+                    return f"its {key} has shape {tuple(value.shape)} for a parameter of shape {tuple(parameter.shape)}"
+    return None
 
 
 def stored_policy_reference(path: str | Path) -> tuple[str, str]:
     """``(module, qualname)`` of the policy class an SB3 file names, read off its pickle's opcodes (nothing is run).
 
-    :param path: The ``.zip`` file
+    :param path: The ``.zip`` file (read within the default :class:`~sb3_paramact.common.model_zip.ZipLimits`)
     :raises ValueError: if the file is not an SB3 model or its policy class is more than a class reference
     """
-    data, _ = _read_zip(path)
+    with ModelZip(path) as archive:
+        data = archive.data()
     return _global_reference(data.get("policy_class"), "policy_class")
 
 
@@ -238,7 +474,9 @@ def file_algorithms(path: str | Path, algorithms: dict[str, type[BaseAlgorithm]]
     ]
 
 
-def load_weights(path: str | Path, model: BaseAlgorithm, *, optimizers: bool = True) -> list[str]:
+def load_weights(
+    path: str | Path, model: BaseAlgorithm, *, optimizers: bool = True, limits: ZipLimits | None = None
+) -> list[str]:
     """Load the weights of an SB3 file into ``model``, reading them with ``torch.load(weights_only=True)`` only.
 
     ``model`` must have the same architecture as the saved one (the policy's ``state_dict`` must match
@@ -249,45 +487,109 @@ def load_weights(path: str | Path, model: BaseAlgorithm, *, optimizers: bool = T
     :param model: A freshly built model to load into
     :param optimizers: Also load the optimizers' states (and the PyTorch variables, such as SAC's entropy
         coefficient) when they fit
+    :param limits: What reading the file may inflate (default: :class:`~sb3_paramact.common.model_zip.ZipLimits`)
     :return: The names of the optimizer states that were skipped
-    :raises ValueError: if the file has no policy weights or they do not fit ``model``'s policy
+    :raises ValueError: if the file has no policy weights, they do not fit ``model``'s policy, or a member is
+        over ``limits`` or holds NaN or infinite values
     """
-    _, tensors = _read_zip(path)
-    if "policy" not in tensors:
-        raise ValueError(f"{path} has no policy weights (policy.pth)")
-    device = model.device
-    state = _torch_load(tensors["policy"], device, f"policy.pth of {path}")
-    try:
-        model.policy.load_state_dict(state)
-    except RuntimeError as error:
-        raise ValueError(f"the policy weights in {path} do not fit {type(model.policy).__name__}: {error}") from error
-    skipped: list[str] = []
-    if not optimizers:
-        return skipped
-    for name in model.get_parameters():
-        if name == "policy" or name not in tensors:
-            continue
-        optimizer = attrgetter(name)(model)  # a name SB3 itself lists for this model, not one from the file
-        state = _torch_load(tensors[name], device, f"{name}.pth of {path}")  # a refusal is an error, not a misfit
+    with ModelZip(path, limits) as archive:
+        names = set(archive.names())
+        if "policy.pth" not in names:
+            raise ValueError(f"{path} has no policy weights (policy.pth)")
+        device = model.device
+        state = _weights(archive, "policy", device)
+        if not isinstance(state, dict) or not all(isinstance(value, th.Tensor) for value in state.values()):
+            raise ValueError(f"the policy weights in {path} are not a state dict of tensors")
         try:
-            optimizer.load_state_dict(state)
-        except (ValueError, KeyError) as error:
-            skipped.append(name)
-            warnings.warn(
-                f"{path}: the saved {name} does not fit the model's optimizer ({error}); it starts afresh",
-                stacklevel=2,
-            )
-    variables = (
-        _torch_load(tensors["pytorch_variables"], device, f"pytorch_variables.pth of {path}")
-        if "pytorch_variables" in tensors
-        else {}
-    )
-    for name, value in (variables or {}).items():
+            model.policy.load_state_dict(state)
+        except RuntimeError as error:
+            raise ValueError(
+                f"the policy weights in {path} do not fit {type(model.policy).__name__}: {error}"
+            ) from error
+        skipped: list[str] = []
+        if not optimizers:
+            return skipped
+        for name in model.get_parameters():
+            if name == "policy" or f"{name}.pth" not in names:
+                continue
+            optimizer = attrgetter(name)(model)  # a name SB3 itself lists for this model, not one from the file
+            reason = _load_optimizer_state(optimizer, _weights(archive, name, device))  # a refusal is an error
+            if reason is not None:
+                skipped.append(name)
+                warnings.warn(
+                    f"{path}: the saved {name} does not fit the model's optimizer ({reason}); it starts afresh",
+                    stacklevel=2,
+                )
+        variables = _weights(archive, "pytorch_variables", device) if "pytorch_variables.pth" in names else {}
+    for name, value in variables.items() if isinstance(variables, dict) else ():
         current = getattr(model, name, None) if str(name).isidentifier() else None
         if isinstance(current, th.Tensor) and isinstance(value, th.Tensor) and current.shape == value.shape:
             with th.no_grad():
                 current.copy_(value)
     return skipped
+
+
+def _dry_parameter_count(model: BaseAlgorithm) -> int:
+    """How many values the state of the policy that ``model`` is about to build holds.
+
+    Counted on torch's meta device, whose tensors have shapes but no storage: nothing is allocated.
+    """
+    policy_class = model.policy_class
+    # SB3 moves each part to the policy's device, which is the CPU until it has parameters.
+    dry = type(policy_class.__name__, (policy_class,), {"device": property(lambda _: th.device("meta"))})
+    spaces = copy.deepcopy((model.observation_space, model.action_space))  # building may sample them (NatureCNN)
+    with th.device("meta"):
+        policy = dry(*spaces, FloatSchedule(model.learning_rate), **model.policy_kwargs)
+    return sum(tensor.numel() for tensor in policy.state_dict().values())
+
+
+def _build(
+    algo: type[BaseAlgorithm],
+    policy_class: type,
+    env: gym.Env | VecEnv | str,
+    settings: dict[str, Any],
+    data: dict[str, Any],
+    max_parameters: int,
+) -> BaseAlgorithm:
+    """A fresh ``algo`` model of the file's settings, its policy counted before it is built."""
+    try:
+        # Without the policy and replay buffer, as BaseAlgorithm.load builds (every SB3 algorithm takes it).
+        model = algo(policy_class, env, **{**settings, "_init_setup_model": False})
+    except AssertionError as error:
+        raise ValueError(
+            f"cannot build a {algo.__name__} model for this env from the file's settings: {error}"
+        ) from error
+    _check_space(data, "observation_space", model.observation_space)
+    _check_space(data, "action_space", model.action_space)
+    try:
+        count = _dry_parameter_count(model)
+    except Exception as error:  # a policy built from a file's settings can fail in any way
+        raise ValueError(
+            f"cannot build a {policy_class.__name__} from policy_kwargs {_shown(model.policy_kwargs)}: "
+            f"{_first_line(error)}"
+        ) from error
+    if count > max_parameters:
+        raise ValueError(
+            f"the file's policy_kwargs {_shown(model.policy_kwargs)} make a {policy_class.__name__} of {count:,} "
+            f"parameters, over max_parameters={max_parameters:,}; pass a larger max_parameters if you trust the file"
+        )
+    try:
+        require("BaseAlgorithm._setup_model")  # checks the member, which each algorithm overrides
+        model._setup_model()
+    except MemoryError:
+        size = getattr(model, "buffer_size", "?")
+        raise ValueError(
+            f"a {algo.__name__} model with a replay buffer of buffer_size={size:,} does not fit in memory; "
+            "pass a smaller buffer_size (1 to load for inference only)"
+        ) from None
+    except AssertionError as error:
+        raise ValueError(f"cannot build a {algo.__name__} model from the file's settings: {error}") from error
+    return model
+
+
+def _check_limit(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
 
 def safe_load(
@@ -296,40 +598,53 @@ def safe_load(
     env: gym.Env | VecEnv | str,
     *,
     device: th.device | str = "auto",
+    max_member_bytes: int = MAX_MEMBER_BYTES,
+    max_data_bytes: int = MAX_DATA_BYTES,
+    max_compression_ratio: float = MAX_COMPRESSION_RATIO,
+    max_parameters: int = MAX_PARAMETERS,
+    max_buffer_size: int = MAX_BUFFER_SIZE,
     **kwargs: Any,
 ) -> BaseAlgorithm:
     """Build a fresh ``algo`` model from an SB3 file's plain settings and load its weights, running no code from it.
 
     The policy class must be one of ``algo.policy_aliases`` (import ``sb3_paramact`` first for this
     package's policies); ``policy_kwargs`` may name only :data:`KNOWN_CLASSES`; the hyperparameters in
-    :data:`PLAIN_SETTINGS` are read when the file holds them as plain values, and ``num_timesteps`` (with
-    SB3's update count) is restored, so that ``learn(..., reset_num_timesteps=False)`` goes on from there.
+    :data:`PLAIN_SETTINGS` are read when the file holds them as plain values (checked against
+    :data:`SETTING_RULES`), and ``num_timesteps`` (with SB3's update count) is restored, so that
+    ``learn(..., reset_num_timesteps=False)`` goes on from there. The limits bound what a file may make this
+    process allocate; raise them for a large model you trust.
 
     :param path: The ``.zip`` file
     :param algo: The algorithm class, e.g. ``TD3``
     :param env: The environment (its spaces are used; their shapes must match the file's)
     :param device: Device for the model
+    :param max_member_bytes: Largest uncompressed size of a member of the file (such as ``policy.pth``)
+    :param max_data_bytes: Largest size of the JSON ``data`` member and of the pickle inside each ``.pth``
+    :param max_compression_ratio: Largest ratio of a member's uncompressed to compressed size (over 1 MiB)
+    :param max_parameters: Largest number of values in the policy the file declares (targets included)
+    :param max_buffer_size: Largest ``buffer_size`` and ``batch_size`` taken from the file
     :param kwargs: Constructor arguments that override or add to the file's settings (``train_freq``,
-        ``action_noise``, a learning-rate schedule, ``seed``, ...)
+        ``action_noise``, a learning-rate schedule, ``seed``, ``buffer_size=1`` to load for inference, ...);
+        the file's value of a setting given here is not read
     :return: The model, with the saved policy (and, when they fit, optimizer) states
-    :raises ValueError: if the file names an unknown policy class, an unknown class in ``policy_kwargs``, or
-        anything that would need unpickling where a class is expected, or its spaces do not match ``env``
+    :raises ValueError: naming the file, if it names an unknown policy class, an unknown class in
+        ``policy_kwargs``, or anything that would need unpickling where a class is expected; if a value it
+        holds is of the wrong type or out of range, a member or the policy is over a limit, a weight is not
+        finite, or its spaces do not match ``env``
     """
-    data, _ = _read_zip(path)
-    policy_class = _policy_class(data, algo)
-    accepted = inspect.signature(algo.__init__).parameters
-    settings: dict[str, Any] = {
-        key: data[key]
-        for key in PLAIN_SETTINGS
-        if key in accepted and key in data and isinstance(data[key], bool | int | float | str)
-    }
-    settings["policy_kwargs"] = _policy_kwargs(data.get("policy_kwargs"))
-    settings.update(kwargs)
-    model = algo(policy_class, env, device=device, **settings)
-    _check_space(data, "observation_space", model.observation_space)
-    _check_space(data, "action_space", model.action_space)
-    load_weights(path, model)
-    for counter in ("num_timesteps", "_n_updates"):
-        if isinstance(data.get(counter), int):
-            setattr(model, counter, data[counter])
+    limits = ZipLimits(max_member_bytes, max_data_bytes, max_compression_ratio)
+    _check_limit("max_parameters", max_parameters)
+    _check_limit("max_buffer_size", max_buffer_size)
+    with _naming(path):
+        with ModelZip(path, limits) as archive:
+            data = archive.data()
+        policy_class = _policy_class(data, algo)
+        settings = _file_settings(data, inspect.signature(algo.__init__).parameters, kwargs, max_buffer_size)
+        if "policy_kwargs" not in kwargs:
+            settings["policy_kwargs"] = _policy_kwargs(data.get("policy_kwargs"), max_parameters)
+        counters = _counters(data)
+        model = _build(algo, policy_class, env, {**settings, **kwargs, "device": device}, data, max_parameters)
+        load_weights(path, model, limits=limits)
+    for counter, value in counters.items():
+        setattr(model, counter, value)
     return model

@@ -30,6 +30,7 @@ PRIVATE_MEMBERS: dict[str, tuple[Any, str, tuple[str, ...]]] = {
     "BaseAlgorithm._wrap_env": (BaseAlgorithm, "_wrap_env", ("env", "verbose", "monitor_wrapper")),
     "HumanOutputFormat._truncate": (HumanOutputFormat, "_truncate", ("string",)),
     "BaseModel.extract_features": (BaseModel, "extract_features", ("obs", "features_extractor")),
+    "BaseAlgorithm._setup_model": (BaseAlgorithm, "_setup_model", ()),
 }
 
 
