@@ -251,6 +251,21 @@ def test_the_file_buffer_size_is_bounded_and_need_not_be_allocated(saved: dict[s
     assert "batch_size is 1000000000000" in refusal(huge_batch)
 
 
+def test_a_replay_buffer_that_does_not_fit_in_memory_is_one_value_error(
+    saved: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    def out_of_memory(*args: Any, **kwargs: Any) -> None:  # what numpy raises for a buffer larger than the machine
+        raise MemoryError("Unable to allocate 37.3 TiB for an array")
+
+    monkeypatch.setattr(ReplayBuffer, "__init__", out_of_memory)
+    message = refusal(saved["TD3"])
+    assert (
+        "buffer_size=1,000,000 does not fit in memory; pass a smaller buffer_size (1 to load for inference" in message
+    )
+
+
 # Values: every value the loader takes from the file is checked.
 
 
