@@ -189,6 +189,20 @@ def test_the_limits_refuse_a_normal_file_when_lowered_and_can_be_raised(saved: d
     assert "pytorch_variables.pth is not a torch file in zip format" in raised
 
 
+def test_reading_stops_at_the_limit_whatever_the_headers_declare(
+    saved: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Headers that lie (here: a check of them switched off) still cannot make a read pass its limit."""
+    from sb3_paramact.common import model_zip
+
+    monkeypatch.setattr(model_zip, "check_declared", lambda *args: None)
+    contents = {name: content for name, content in members_of(saved["TD3"]).items() if name != "policy.pth"}
+    bomb = write_zip(tmp_path / "bomb.zip", contents, {"policy.pth": 8 * MIB})
+    assert "its member 'policy.pth' inflates past max_member_bytes=4,194,304 bytes" in refusal(
+        bomb, max_member_bytes=4 * MIB
+    )
+
+
 def test_peak_memory_stays_low_on_zip_bombs(saved: dict[str, Path], tmp_path: Path) -> None:
     """In a fresh process, refusing a 1 GiB ``policy.pth`` and a 1 GiB ``data`` keeps the peak RSS under 1 GB."""
     contents = members_of(saved["TD3"])
