@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
+from sb3_paramact.common.arguments import usage_error
 from sb3_paramact.common.extras import extra_error, report_missing_extra
 
 # command -> (module exposing ``main(argv: list[str] | None) -> int``, one-line help)
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if not args:
         print(_usage(), file=sys.stderr)
-        print("sb3-paramact: error: a command is required", file=sys.stderr)
+        print(usage_error("sb3-paramact", "a command is required"), file=sys.stderr)
         return 2
     if args[0] in ("-h", "--help"):
         print(_usage())
@@ -60,8 +61,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sb3-paramact {__version__}")
         return 0
     if args[0] not in COMMANDS:
-        print(f"sb3-paramact: unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}", file=sys.stderr)
-        print(_usage(), file=sys.stderr)
+        print(
+            usage_error("sb3-paramact", f"unknown command {args[0]!r}; choose one of {sorted(COMMANDS)}"),
+            file=sys.stderr,
+        )
         return 2
     prog = f"sb3-paramact {args[0]}"
     try:

@@ -157,7 +157,8 @@ def test_a_missing_extra_is_one_line_with_the_pip_command(
     result = run_command_without(blocked, argv, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip().splitlines() == [
-        f"sb3-paramact {argv[0]}: error: this command needs {blocked[0]}: pip install 'sb3-paramact[{extra}]'"
+        f"sb3-paramact {argv[0]}: error: this command needs {blocked[0]}: pip install 'sb3-paramact[{extra}]' "
+        f"(from a clone: pip install -e '.[{extra}]')"
     ]
     assert not (tmp_path / "out" / "records").exists() and not (tmp_path / "logs").exists()  # nothing trained
 

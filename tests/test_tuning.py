@@ -467,5 +467,6 @@ def test_tuned_without_the_zoo_extra_is_one_line_with_the_pip_command(tmp_path: 
     result = run_command_without(["rl_zoo3"], ["tuned", "s.log", "--algo", "td3", "--env", ENV_ID], cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip().splitlines() == [
-        "sb3-paramact tuned: error: this command needs rl_zoo3: pip install 'sb3-paramact[zoo]'"
+        "sb3-paramact tuned: error: this command needs rl_zoo3: pip install 'sb3-paramact[zoo]' "
+        "(from a clone: pip install -e '.[zoo]')"
     ]

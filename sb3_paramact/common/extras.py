@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
+from sb3_paramact.algorithms import ALGORITHMS
+
 EXTRA_OF_MODULE: dict[str, str] = {
     "rliable": "experiments",
     "arch": "experiments",
@@ -29,8 +31,11 @@ class MissingExtraError(ModuleNotFoundError):
 
 
 def missing_extra_message(purpose: str, module: str, extra: str) -> str:
-    """``<purpose> needs <module>: pip install 'sb3-paramact[<extra>]'``."""
-    return f"{purpose} needs {module}: pip install 'sb3-paramact[{extra}]'"
+    """``<purpose> needs <module>: pip install 'sb3-paramact[<extra>]' (from a clone: pip install -e '.[<extra>]')``.
+
+    The package is not on PyPI yet, so the line also says what works in a clone of the repository.
+    """
+    return f"{purpose} needs {module}: pip install 'sb3-paramact[{extra}]' (from a clone: pip install -e '.[{extra}]')"
 
 
 def extra_error(error: ModuleNotFoundError, purpose: str) -> MissingExtraError | None:
@@ -40,6 +45,23 @@ def extra_error(error: ModuleNotFoundError, purpose: str) -> MissingExtraError |
     missing = (error.name or "").split(".")[0]
     extra = EXTRA_OF_MODULE.get(missing)
     return MissingExtraError(missing_extra_message(purpose, missing, extra), name=error.name) if extra else None
+
+
+def algorithm_extra_error(name: str) -> MissingExtraError | None:
+    """The :class:`MissingExtraError` for an algorithm of :data:`~sb3_paramact.algorithms.ALGORITHMS` whose extra is
+    not installed (``tqc`` without sb3-contrib); None for any other name.
+
+    :param name: An algorithm name, e.g. the value of ``--algo``
+    """
+    algorithm = ALGORITHMS.get(name)
+    if algorithm is None or algorithm.extra is None:
+        return None
+    try:
+        algorithm.load()
+    except ModuleNotFoundError as error:
+        missing = (error.name or "").split(".")[0]
+        return MissingExtraError(missing_extra_message(name, missing, algorithm.extra), name=error.name)
+    return None
 
 
 def report_missing_extra(prog: str, error: MissingExtraError) -> int:

@@ -6,12 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from sb3_paramact.common.arguments import CommandParser
+
 FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command's argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         allow_abbrev=False,
         prog="sb3-paramact export",
         description=(

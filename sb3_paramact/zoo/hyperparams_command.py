@@ -14,6 +14,7 @@ import sys
 
 import yaml
 
+from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.registry import KNOWN_ALGOS, hyperparams_dir, hyperparams_file, known_envs, load_hyperparams
 
@@ -22,7 +23,7 @@ CLASSIC_SWITCH = f"-params \"policy:'{HEAD_VARIANTS['classic']}'\""
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         allow_abbrev=False,
         prog="sb3-paramact hyperparams",
         description=(

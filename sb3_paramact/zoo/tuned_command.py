@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 
 from sb3_paramact.algorithms import ALGORITHMS
+from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.extras import MissingExtraError, import_extra, report_missing_extra
 from sb3_paramact.zoo.registry import conf_entry, read_conf_file
 from sb3_paramact.zoo.settings import KNOWN_ALGOS, parse_policy_kwargs, validate_settings
@@ -32,7 +33,7 @@ _PROG = "sb3-paramact tuned"
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         allow_abbrev=False,
         prog=_PROG,
         description="Write the best trial (or --trial N) of an rl-zoo3 --optimize study as an rl-zoo3 hyperparameter "

@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.adapt.cells import (
     FINE_TUNING_ARMS,
@@ -65,7 +66,7 @@ DEFAULT_PRESET = "default"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         allow_abbrev=False,
         prog="sb3-paramact adapt",
         description=(

@@ -10,6 +10,7 @@ from typing import Any
 
 import yaml
 
+from sb3_paramact.common.extras import algorithm_extra_error
 from sb3_paramact.experiments.common.backends import BACKENDS
 
 
@@ -26,6 +27,17 @@ def positive_int(name: str) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+def parse_algo(text: str) -> str:
+    """``--algo``: the name as given, refused with the pip line when its extra is missing (``tqc``: sb3-contrib).
+
+    argparse checks the choices after this; a name that needs no extra gets its "invalid choice" there.
+    """
+    missing = algorithm_extra_error(text)
+    if missing is not None:
+        raise argparse.ArgumentTypeError(str(missing))
+    return text
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -110,7 +122,7 @@ def add_shared_options(
 ) -> None:
     """Add the options both commands take; a value left out comes from the preset (``None`` here)."""
     parser.add_argument("--preset", choices=sorted(presets), help="named settings (default: %(default)s)")
-    parser.add_argument("--algo", choices=list(algos), help="algorithm (default: the preset's)")
+    parser.add_argument("--algo", type=parse_algo, choices=list(algos), help="algorithm (default: the preset's)")
     parser.add_argument("--variants", nargs="+", help=f"actor variants among {list(variants)}")
     parser.add_argument(
         "--seeds", type=parse_seeds, help="a count N (seeds 0..N-1) or a comma list of seeds (default: the preset's)"

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.common.options import (
     add_shared_options,
@@ -35,7 +36,7 @@ DEFAULT_PRESET = "quick"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         allow_abbrev=False,
         prog="sb3-paramact compare",
         description="Train the actor variants under the paper's protocol and report the paper's tables with "
