@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import logging
 import math
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
+from sb3_paramact.common import callbacks as callbacks_module
 from sb3_paramact.common.callbacks import CURVES_TAG, SMOOTHNESS_TAGS, ParamActivationCallback, scalar_tags
 
 TINY = dict(net_arch=[8])
@@ -207,7 +209,11 @@ def test_stdout_csv_json_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 
 @pytest.mark.parametrize("policy", ["ClassicTanhPolicy", "MlpPolicy"])
-def test_classic_policy_logs_smoothness_and_warns_once(tmp_path: Path, policy: str) -> None:
+def test_classic_policy_logs_smoothness_without_a_warning(
+    tmp_path: Path, policy: str, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    monkeypatch.setattr(callbacks_module, "_REPORTED_NO_HEAD", set())
+    caplog.set_level(logging.INFO, logger=callbacks_module.__name__)
     model = DDPG(policy, "Pendulum-v1", policy_kwargs=TINY, learning_starts=50, seed=0)
     model.tensorboard_log = str(tmp_path)
     callback = ParamActivationCallback(log_freq=50, figure_freq=100, max_episode_steps=50)
@@ -215,7 +221,8 @@ def test_classic_policy_logs_smoothness_and_warns_once(tmp_path: Path, policy: s
         warnings.simplefilter("always")
         model.learn(100, callback=callback, tb_log_name="run")
         model.learn(100, callback=callback, tb_log_name="run", reset_num_timesteps=False)
-    messages = [str(w.message) for w in caught if NO_HEAD_MESSAGE in str(w.message)]
+    assert not [w for w in caught if NO_HEAD_MESSAGE in str(w.message)]  # a supported policy: no warning
+    messages = [record.getMessage() for record in caplog.records if NO_HEAD_MESSAGE in record.getMessage()]
     assert len(messages) == 1 and policy in messages[0]
     acc = events(tmp_path / "run_1")
     for tag in SMOOTHNESS_TAGS:

@@ -322,11 +322,7 @@ def test_tensorboard_callback(tmp_path: Path, algo: type[OffPolicyAlgorithm], po
     model = algo(policy, "Pendulum-v1", policy_kwargs=dict(net_arch=[8]), tensorboard_log=str(tmp_path), **TINY)
     assert has_param_head(model.actor) == (policy == "ParamTanhPolicy")
     callback = ParamActivationCallback(log_freq=50, figure_freq=200, actuator_names=["torque"], max_episode_steps=20)
-    if policy == "ClassicTanhPolicy":
-        with pytest.warns(UserWarning, match="no parameterised activation head"):
-            model.learn(200, callback=callback)
-    else:
-        model.learn(200, callback=callback)
+    model.learn(200, callback=callback)
     [log_dir] = tmp_path.glob(f"{algo.__name__}_*")
     accumulator = EventAccumulator(str(log_dir), size_guidance={"scalars": 0, "histograms": 0, "images": 0})
     accumulator.Reload()

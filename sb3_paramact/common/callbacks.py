@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -31,11 +32,37 @@ CURVES_TAG = f"{PREFIX}/curves"
 # drift from start to end, few enough to keep the figure cheap to draw.
 N_CURVE_STATES = 24
 
+_LOGGER = logging.getLogger(__name__)
+#: The policy classes :func:`_report_no_head` has logged in this process.
+_REPORTED_NO_HEAD: set[type] = set()
+
 
 def _check_positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def _report_no_head(model: Any, actor: object) -> None:
+    """Log at INFO, once per process and policy class, that a model without a parameterised head gets no k/x0 tags.
+
+    Not a warning: ``ClassicTanhPolicy`` and ``MlpPolicy`` are supported, and compare trains many of them per process.
+    """
+    policy_class = type(model.policy)
+    if policy_class in _REPORTED_NO_HEAD:
+        return
+    _REPORTED_NO_HEAD.add(policy_class)
+    aliases = [
+        name for name, cls in model.policy_aliases.items() if cls is policy_class and name != policy_class.__name__
+    ]
+    policy_name = policy_class.__name__ + (f" ({', '.join(aliases)})" if aliases else "")
+    _LOGGER.info(
+        "ParamActivationCallback: policy %s (actor %s) has no parameterised activation head; only the %s/smoothness/ "
+        "tags are recorded",
+        policy_name,
+        type(actor).__name__,
+        PREFIX,
+    )
 
 
 def scalar_tags(names: Sequence[str]) -> list[str]:
@@ -88,7 +115,7 @@ class ParamActivationCallback(BaseCallback):
     TensorBoard receives every value at the step it was computed (written directly, so SB3's own
     records and dumps are untouched); stdout/csv/json get the scalars with SB3's next dump (the latest
     value). Models whose actor has no parameterised head (``ClassicTanhPolicy``, ``MlpPolicy``) get the
-    smoothness tags only, with one warning.
+    smoothness tags only (said once per process at ``logging.INFO``).
 
     Its cost is under 1 % of the ``learn()`` time with the defaults: ``benchmarks/callback_overhead.py``
     measures it, and ``docs/tensorboard.md`` gives the figures.
@@ -130,7 +157,6 @@ class ParamActivationCallback(BaseCallback):
         self._user_eval_env = eval_env
         self._eval_env: VecEnv | None = None
         self._eval_env_unusable = False
-        self._warned_no_head = False
         self._has_head = False
         self._names: list[str] = []
         self._next_log = 0
@@ -151,22 +177,8 @@ class ParamActivationCallback(BaseCallback):
         self._names = self.actuator_names or [f"a{i}" for i in range(n_actuators)]
         actor = getattr(self.model, "actor", None)
         self._has_head = has_param_head(actor)
-        if not self._has_head and not self._warned_no_head:
-            self._warned_no_head = True
-            policy_class = type(self.model.policy)
-            aliases = [
-                name
-                for name, cls in self.model.policy_aliases.items()
-                if cls is policy_class and name != policy_class.__name__
-            ]
-            policy_name = policy_class.__name__ + (f" ({', '.join(aliases)})" if aliases else "")
-            warnings.warn(
-                f"ParamActivationCallback: policy {policy_name} (actor "
-                f"{type(actor).__name__}) has no parameterised activation head; only the "
-                f"{PREFIX}/smoothness/ tags are recorded",
-                UserWarning,
-                stacklevel=2,
-            )
+        if not self._has_head:
+            _report_no_head(self.model, actor)
 
     def _on_training_start(self) -> None:
         # The next record is at the next multiple of each frequency, also after an earlier learn() call.
