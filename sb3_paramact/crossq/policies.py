@@ -64,6 +64,7 @@ class _CrossQHeadPolicy:
         observation_space: spaces.Space,
         action_space: spaces.Space,
         features_extractor_class: type[BaseFeaturesExtractor] | None,
+        net_arch: Any = None,
     ) -> type[BaseFeaturesExtractor]:
         if isinstance(observation_space, spaces.Dict):
             raise ValueError(
@@ -71,7 +72,7 @@ class _CrossQHeadPolicy:
                 "concatenates the batch's observation tensors); sb3-contrib's CrossQ has no MultiInputPolicy either"
             )
         return super()._take_head_options(  # type: ignore[misc,no-any-return]
-            options, observation_space, action_space, features_extractor_class
+            options, observation_space, action_space, features_extractor_class, net_arch
         )
 
 

@@ -32,16 +32,50 @@ def has_param_head(actor: object) -> bool:
 
 
 def check_action_space(action_space: spaces.Space) -> spaces.Box:
-    """Return ``action_space`` if it is a ``Box`` with finite bounds.
+    """Return ``action_space`` if it is a ``Box`` of at least one dimension with finite bounds, ``low < high``.
 
     :raises TypeError: for any other kind of space.
-    :raises ValueError: for a ``Box`` with an infinite or NaN bound.
+    :raises ValueError: for a ``Box`` with no dimension, an infinite or NaN bound, or ``low >= high`` in a dimension
+        (SB3's ``scale_action`` divides by ``high - low``: NaN actions where they are equal).
     """
     if not isinstance(action_space, spaces.Box):
         raise TypeError(f"action_space must be a gymnasium.spaces.Box, got {action_space!r}")
-    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-        raise ValueError(f"action_space must have finite bounds, got low={action_space.low}, high={action_space.high}")
+    if action_space.low.size == 0:
+        raise ValueError(f"action_space must have at least one dimension, got {action_space!r}")
+    low, high = action_space.low, action_space.high
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ValueError(f"action_space must have finite bounds, got low={low}, high={high}")
+    bad = np.argwhere(~(low < high))
+    if bad.size:
+        where = bad[:, 0].tolist() if low.ndim == 1 else [tuple(index) for index in bad.tolist()]
+        raise ValueError(
+            f"action_space must have low < high in every dimension, got low={low.tolist()}, high={high.tolist()} "
+            f"(low >= high in dimensions {where})"
+        )
     return action_space
+
+
+def check_net_arch(net_arch: Any) -> None:
+    """Refuse a ``net_arch`` that SB3 would build into a constant actor or fail on with a torch error.
+
+    :param net_arch: None (the family's default), a list of hidden layer sizes (ints >= 1; ``[]``: no hidden
+        layer), or ``{"pi": [...], "qf": [...]}`` for the actor and the critic
+    :raises ValueError: for anything else (a size of 0 gives an actor whose action is constant)
+    """
+
+    def sizes(layers: Any) -> bool:
+        return isinstance(layers, list | tuple) and all(
+            isinstance(size, int | np.integer) and not isinstance(size, bool) and size >= 1 for size in layers
+        )
+
+    if net_arch is None or (isinstance(net_arch, list) and sizes(net_arch)):
+        return
+    if isinstance(net_arch, dict) and set(net_arch) == {"pi", "qf"} and all(sizes(v) for v in net_arch.values()):
+        return
+    raise ValueError(
+        "net_arch must be a list of hidden layer sizes (ints >= 1) such as [64, 64], or "
+        f"dict(pi=[sizes], qf=[sizes]) for the actor and the critic, got {net_arch!r}"
+    )
 
 
 def check_observation_space(
@@ -127,9 +161,11 @@ class HeadPolicyMixin(HeadOptionAttributes, _PolicyBase):
         observation_space: spaces.Space,
         action_space: spaces.Space,
         features_extractor_class: type[BaseFeaturesExtractor] | None,
+        net_arch: Any = None,
     ) -> type[BaseFeaturesExtractor]:
-        """Keep ``options``, check the spaces; return the features extractor class to use."""
+        """Keep ``options``, check the spaces and ``net_arch``; return the features extractor class to use."""
         check_action_space(action_space)
+        check_net_arch(net_arch)
         self.head_options = options
         features_extractor_class = features_extractor_class or self.default_features_extractor_class
         check_observation_space(self, observation_space, features_extractor_class)
@@ -161,9 +197,9 @@ class ParamHeadPolicy(HeadPolicyMixin):
     The family's policy sets ``actor_class``; the head options are checked once, here, into ``head_options``.
 
     :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
+    :param action_space: Action space (a ``Box`` of at least one dimension with finite bounds, ``low < high``)
     :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
+    :param net_arch: The specification of the policy and value networks (see :func:`check_net_arch`)
     :param k_range: ``(k_min, k_max)``, bounds of the slope ``k``; the paper's limits by default
     :param k_init: Slope at initialisation (1: the actor is SB3's own at initialisation)
     :param branch_from: ``"pre_action"`` (the Gaussian mean) or ``"features"`` (last hidden layer)
@@ -190,7 +226,7 @@ class ParamHeadPolicy(HeadPolicyMixin):
             weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
         )
         kwargs["features_extractor_class"] = self._take_head_options(
-            options, observation_space, action_space, kwargs.get("features_extractor_class")
+            options, observation_space, action_space, kwargs.get("features_extractor_class"), net_arch
         )
         super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)  # type: ignore[call-arg]
 
@@ -199,9 +235,9 @@ class ClassicHeadPolicy(HeadPolicyMixin):
     """The constructor of every family's classic-head policy: placed before the family's SB3 policy.
 
     :param observation_space: Observation space
-    :param action_space: Action space (a ``Box`` with finite bounds)
+    :param action_space: Action space (a ``Box`` of at least one dimension with finite bounds, ``low < high``)
     :param lr_schedule: Learning rate schedule (could be constant)
-    :param net_arch: The specification of the policy and value networks
+    :param net_arch: The specification of the policy and value networks (see :func:`check_net_arch`)
     :param weight_norm: Weight-normalise the two head layers
     :param kwargs: The family's SB3 policy's other arguments
     """
@@ -217,7 +253,11 @@ class ClassicHeadPolicy(HeadPolicyMixin):
         **kwargs: Any,
     ) -> None:
         kwargs["features_extractor_class"] = self._take_head_options(
-            HeadOptions.classic(weight_norm), observation_space, action_space, kwargs.get("features_extractor_class")
+            HeadOptions.classic(weight_norm),
+            observation_space,
+            action_space,
+            kwargs.get("features_extractor_class"),
+            net_arch,
         )
         super().__init__(observation_space, action_space, lr_schedule, net_arch, **kwargs)  # type: ignore[call-arg]
 
