@@ -17,19 +17,22 @@ What a trial draws, by the run's policy:
 
 rl-zoo3 gives a sampler neither the policy nor the settings of the run; the sampler reads them from rl-zoo3's
 ``ExperimentManager`` whose objective calls it (:func:`run_settings`), so that they are the ones this process
-trains with, also in a resumed study. Needs the ``zoo`` extra (rl-zoo3, Optuna).
+trains with, also in a resumed study. A run the study cannot take (a study of the other head, a ``k_range`` that
+the space does not fit) stops at its first trial, before any draw, with one line on stderr and exit code 2.
+Needs the ``zoo`` extra (rl-zoo3, Optuna).
 """
 
 from __future__ import annotations
 
 import copy
 import importlib
+import itertools
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from sb3_paramact.algorithms import ALGORITHMS
-from sb3_paramact.heads.options import BRANCH_FROM, DEFAULT_K_RANGE, HEAD_VARIANTS, HeadOptions
+from sb3_paramact.heads.options import BRANCH_FROM, DEFAULT_K_RANGE, HEAD_VARIANTS, K_MIN_LIMIT, HeadOptions
 from sb3_paramact.zoo.settings import parse_policy_kwargs
 
 if TYPE_CHECKING:
@@ -100,23 +103,47 @@ def sample_head(trial: optuna.Trial, used: bool) -> dict[str, Any]:
     return values
 
 
+class StudyRefused(ValueError):
+    """This run cannot add trials to the study: another policy made it, or the run's settings do not fit the space."""
+
+
 def with_head(head: dict[str, Any], policy_kwargs: dict[str, Any]) -> dict[str, Any]:
     """``policy_kwargs`` with the head's values of :data:`HEAD_SPACE` (``k_range`` keeps its lower bound).
 
     :raises ValueError: if the values do not make a valid head with ``policy_kwargs``' own ``k_range``
     """
-    k_min = float(policy_kwargs.get("k_range", DEFAULT_K_RANGE)[0])
-    merged = {**policy_kwargs, "k_range": (k_min, float(head["k_max"])), "k_init": float(head["k_init"])}
-    merged["branch_from"] = head["branch_from"]
+    own = policy_kwargs.get("k_range", DEFAULT_K_RANGE)
     try:
+        merged = {**policy_kwargs, "k_range": (float(own[0]), float(head["k_max"])), "k_init": float(head["k_init"])}
+        merged["branch_from"] = head["branch_from"]
         HeadOptions(k_range=merged["k_range"], k_init=merged["k_init"], branch_from=merged["branch_from"])
-    except (TypeError, ValueError) as error:
-        low = HEAD_SPACE["k_init"][0]
-        raise ValueError(
-            f"the head's search space does not fit policy_kwargs k_range {policy_kwargs.get('k_range')!r}: its lower "
-            f"bound must be below the smallest k_init searched ({low}) ({error})"
-        ) from None
+    except (TypeError, ValueError, IndexError, KeyError):
+        raise ValueError(_misfit(own)) from None
     return merged
+
+
+def _misfit(k_range: Any) -> str:
+    (init_low, init_high, _), (max_low, max_high, _) = HEAD_SPACE["k_init"], HEAD_SPACE["k_max"]
+    return (
+        f"the head's search space does not fit policy_kwargs k_range {k_range!r}: give a pair [k_min, k_max] with "
+        f"k_min at least {K_MIN_LIMIT:.4g} and below the smallest k_init searched ({init_low}) (k_init is searched "
+        f"in [{init_low}, {init_high}], k_max in [{max_low}, {max_high}]; the pair's k_max is not used)"
+    )
+
+
+def check_head_space(policy_kwargs: dict[str, Any]) -> None:
+    """Check that every head :data:`HEAD_SPACE` can draw is valid with ``policy_kwargs`` (its ``k_range``).
+
+    The head's bounds are linear in the drawn values, so the corners of the space stand for all of it.
+
+    :raises StudyRefused: naming ``k_range``, ``k_init`` and the allowed lower bounds, for a run no trial can train
+    """
+    choices = [space[:2] if not isinstance(space[0], str) else space for space in HEAD_SPACE.values()]
+    for corner in itertools.product(*choices):
+        try:
+            with_head(dict(zip(HEAD_SPACE, corner, strict=True)), policy_kwargs)
+        except ValueError as error:
+            raise StudyRefused(str(error)) from None
 
 
 def _own_policy_kwargs(settings: dict[str, Any]) -> dict[str, Any]:
@@ -144,8 +171,11 @@ def sample_params(
     :param settings: The run's settings (``policy`` and ``policy_kwargs`` are read)
     :return: What rl-zoo3 puts over the run's settings; for a head policy, ``policy_kwargs`` is the run's own
         with the drawn values merged in
+    :raises StudyRefused: for a parameterised head whose ``k_range`` does not fit the space (:func:`check_head_space`)
     """
     variant = head_variant(algo, settings.get("policy"))
+    if variant == "param":
+        check_head_space(_own_policy_kwargs(settings))  # before the first draw: no trial could train
     sampled = draw(trial, n_actions, n_envs, additional_args)
     if variant is None:
         return sampled
@@ -263,7 +293,7 @@ def run_settings(trial: optuna.Trial) -> dict[str, Any]:
     the trials of two heads in one study would make its best trial meaningless.
 
     :raises RuntimeError: outside rl-zoo3's objective (call :func:`sample_params` with the settings)
-    :raises ValueError: for a study made with another policy
+    :raises StudyRefused: for a study made with another policy
     """
     manager_class = getattr(sys.modules.get("rl_zoo3.exp_manager"), "ExperimentManager", None)
     frame = sys._getframe(1)
@@ -280,16 +310,29 @@ def run_settings(trial: optuna.Trial) -> dict[str, Any]:
     settings: dict[str, Any] = candidate._hyperparams  # rl-zoo3's preprocessed settings of the run
     recorded = trial.study.user_attrs.get("policy")
     if recorded is not None and recorded != str(settings.get("policy")):
-        raise ValueError(
+        raise StudyRefused(
             f"the study {trial.study.study_name!r} was made with policy {recorded}, and this run's policy is "
             f"{settings.get('policy')}: give each policy its own --study-name"
         )
     return settings
 
 
+def _refuse(trial: optuna.Trial, error: StudyRefused) -> NoReturn:
+    """Fail ``trial``, print ``error`` as one line on stderr and exit with code 2, as a command line error.
+
+    Raised on, the error would fail each trial with a traceback of Optuna's and another of rl-zoo3's.
+    """
+    trial.study.tell(trial, state=importlib.import_module("optuna.trial").TrialState.FAIL)
+    print(f"sb3_paramact: error: {error}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _head_sampler(algo: str, draw: Sampler) -> Sampler:
     def sample(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
-        return sample_params(algo, draw, trial, n_actions, n_envs, additional_args, run_settings(trial))
+        try:
+            return sample_params(algo, draw, trial, n_actions, n_envs, additional_args, run_settings(trial))
+        except StudyRefused as error:
+            _refuse(trial, error)
 
     sample.__name__ = sample.__qualname__ = f"sample_{algo}_params_with_head"
     sample.__doc__ = f"rl-zoo3's search space of {algo}, with the head's for a head policy (sb3_paramact)."
