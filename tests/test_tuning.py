@@ -450,7 +450,7 @@ def test_tuned_reads_rl_zoo3s_report_as_its_storage(studies: dict[str, Study], t
     study = studies["param"]
     [report] = (study.storage.parent / "logs" / "td3").glob("report_*.pkl")
     argv = ["--algo", "td3", "--env", ENV_ID, "--conf-file", str(study.conf)]
-    assert tuned_main([str(report), *argv, "--out", str(tmp_path / "from-report.yml")]) == 0
+    assert tuned_main([str(report), *argv, "--trust-pickle", "--out", str(tmp_path / "from-report.yml")]) == 0
     from_report = yaml.safe_load((tmp_path / "from-report.yml").read_text(encoding="utf-8"))
     assert from_report == {ENV_ID: _tuned(study, tmp_path / "from-storage.yml")}
 

@@ -13,12 +13,19 @@ Needs the ``zoo`` extra (rl-zoo3, Optuna).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
+import os
 import pickle
 import re
+import sqlite3
+import stat
 import sys
+import tempfile
+import urllib.parse
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
@@ -29,6 +36,7 @@ from sb3_paramact.zoo.settings import KNOWN_ALGOS, parse_policy_kwargs, validate
 from sb3_paramact.zoo.tuning import HEAD_SPACE, OWN_SPACES, UNUSED_PREFIX, convert_params, head_variant
 
 _PROG = "sb3-paramact tuned"
+_T = TypeVar("_T")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -40,8 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "study",
-        help="the study: rl-zoo3's --storage (a journal .log file or a database URL such as sqlite:///s.db) or the "
-        "report_*.pkl it writes (a pickle: only your own)",
+        help="the study: rl-zoo3's --storage (a journal .log file or a database URL such as sqlite:///s.db), read "
+        "without running code from it; or the report_*.pkl rl-zoo3 writes, with --trust-pickle only",
     )
     parser.add_argument("--study-name", help="the study's --study-name (needed when the storage holds several)")
     parser.add_argument("--algo", required=True, help="the study's --algo")
@@ -52,42 +60,130 @@ def _parser() -> argparse.ArgumentParser:
         help="the study's --conf-file (a YAML file; default: the packaged one of --algo)",
     )
     parser.add_argument("--trial", type=int, metavar="N", help="write trial N instead of the best (a finished one)")
-    parser.add_argument("--out", type=Path, help="the YAML file to write (default: print it)")
+    parser.add_argument(
+        "--out", type=Path, help="the YAML file to write, replaced whole or kept as it was (default: print it)"
+    )
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="read a report_*.pkl STUDY: a pickle, which runs any code it holds, so give only a file you wrote",
+    )
     return parser
 
 
-def load_study(study: str, study_name: str | None) -> Any:
-    """The Optuna study of rl-zoo3's ``--storage`` (journal ``.log`` or database URL) or of a ``report_*.pkl``.
+def load_study(study: str, study_name: str | None, trust_pickle: bool = False) -> Any:
+    """The Optuna study of rl-zoo3's ``--storage`` (journal ``.log`` or database URL), or of a ``report_*.pkl``.
 
-    :raises ValueError: if it cannot be opened, or ``study_name`` is needed and missing
+    A storage is read without running code from it, an SQLite file read-only; a missing file is refused, not
+    created. A report is a pickle, which can run any code: it is read only with ``trust_pickle``.
+
+    :param study: The journal file, the database URL or the report
+    :param study_name: The study's name; needed when the storage holds several
+    :param trust_pickle: Unpickle a ``.pkl`` report (the user wrote it); refused without
+    :raises ValueError: naming ``study`` and what is wrong if it cannot be read, or if ``study_name`` is needed
     """
     optuna = import_extra("optuna", "zoo", "this command")
     if study.endswith(".pkl"):
-        try:
-            with open(study, "rb") as file:
-                loaded = pickle.load(file)  # rl-zoo3's own report of the study
-        except (OSError, pickle.UnpicklingError, EOFError) as error:
-            raise ValueError(f"study {study!r} cannot be read: {error}") from None
-        if not isinstance(loaded, optuna.Study):
-            raise ValueError(f"study {study!r} holds a {type(loaded).__name__}, not an Optuna study")
-        return loaded
-    if study.endswith(".log"):
-        if not Path(study).is_file():
-            raise ValueError(f"study {study!r}: no such journal file")
-        storage: Any = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(study))
-    else:
-        storage = study
-    try:
-        names = optuna.get_all_study_names(storage=storage)
-    except Exception as error:  # Optuna raises its storages' own errors (SQLAlchemy's, ...)
-        raise ValueError(f"study {study!r} cannot be opened as an Optuna storage: {error}") from None
+        return _unpickled_study(optuna, study, trust_pickle)
+    storage = _storage(optuna, study)
+    names = _reading(study, lambda: optuna.get_all_study_names(storage=storage))
     if not names:
         raise ValueError(f"study {study!r} holds no study")
     if study_name is None and len(names) != 1:
         raise ValueError(f"--study-name is needed: the storage {study!r} holds the studies {names}")
     if study_name is not None and study_name not in names:
         raise ValueError(f"--study-name {study_name!r} is not in {study!r}, which holds {names}")
-    return optuna.load_study(study_name=study_name or names[0], storage=storage)
+    return _reading(study, lambda: _loaded(optuna, study_name or names[0], storage))
+
+
+def _loaded(optuna: Any, name: str, storage: Any) -> Any:
+    loaded = optuna.load_study(study_name=name, storage=storage)
+    # A database is read lazily: read it here, where its errors name the file.
+    _ = loaded.get_trials(deepcopy=False), loaded.user_attrs
+    return loaded
+
+
+def _reading(study: str, read: Callable[[], _T]) -> _T:
+    """``read()``, with any error of Optuna's storages (theirs, SQLAlchemy's, JSON's) as one line naming ``study``."""
+    try:
+        return read()
+    except Exception as error:  # Optuna's storages raise their own errors (SQLAlchemy's, json's, KeyError, ...)
+        raise ValueError(f"study {study!r} cannot be read as an Optuna storage: {_one_line(error)}") from None
+
+
+def _one_line(error: BaseException) -> str:
+    lines = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {lines[0]}" if lines else type(error).__name__
+
+
+def _storage(optuna: Any, study: str) -> Any:
+    """The Optuna storage of ``study``, a journal file or a database URL (an SQLite one opened read-only)."""
+    if study.endswith(".log"):
+        _check_file(study, study, "journal file")
+        journal = optuna.storages.journal
+        return _reading(study, lambda: optuna.storages.JournalStorage(journal.JournalFileBackend(study)))
+    if "://" not in study:
+        raise ValueError(
+            f"study {study!r} is neither a journal .log file, a database URL (such as sqlite:///study.db) nor a "
+            "report .pkl: give rl-zoo3's --storage"
+        )
+    if study.startswith("sqlite:"):
+        return _read_only_sqlite(study)
+    return study
+
+
+def _check_file(study: str, path: str, what: str) -> None:
+    """:raises ValueError: unless ``path`` is a regular file (a FIFO would block the reader, a folder fail in it)"""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise ValueError(f"study {study!r}: no such {what} {path!r} (an existing study is read, none made)") from None
+    except OSError as error:
+        raise ValueError(f"study {study!r}: {path!r} cannot be read: {error.strerror or error}") from None
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "a special file"
+        raise ValueError(f"study {study!r}: {path!r} is {kind}, not a regular file (the {what} needed)")
+
+
+def _read_only_sqlite(url: str) -> str:
+    """``url`` opened read-only, once its file is checked to be an SQLite database with Optuna's tables.
+
+    Optuna opens a missing file as a new database, and adds its tables to a database without them.
+    """
+    from sqlalchemy.engine import make_url  # Optuna's own dependency
+
+    parsed = _reading(url, lambda: make_url(url))
+    database = parsed.database
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return url  # in memory (it holds no study), or SQLite's own URI form, which says its mode itself
+    _check_file(url, database, "SQLite file")
+    uri = "file:" + urllib.parse.quote(os.path.abspath(database))
+    try:
+        with contextlib.closing(sqlite3.connect(f"{uri}?mode=ro", uri=True)) as connection:
+            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.Error as error:
+        raise ValueError(f"study {url!r}: {database!r} is not an SQLite database ({error})") from None
+    if "studies" not in tables:
+        raise ValueError(f"study {url!r}: the SQLite file {database!r} holds no Optuna study (no table 'studies')")
+    read_only = parsed.set(database=uri, query={**parsed.query, "mode": "ro", "uri": "true"})
+    return str(read_only.render_as_string(hide_password=False))
+
+
+def _unpickled_study(optuna: Any, report: str, trust_pickle: bool) -> Any:
+    if not trust_pickle:
+        raise ValueError(
+            f"study {report!r} is rl-zoo3's report, a pickle, and unpickling runs any code it holds: give the study's "
+            "--storage instead (a journal .log file or a database URL), or --trust-pickle if you wrote the file"
+        )
+    _check_file(report, report, "report file")
+    try:
+        with open(report, "rb") as file:
+            loaded = pickle.load(file)  # the user vouches for it (--trust-pickle)
+    except Exception as error:  # unpickling raises whatever the pickle's classes raise
+        raise ValueError(f"study {report!r} cannot be read as a pickle: {_one_line(error)}") from None
+    if not isinstance(loaded, optuna.Study):
+        raise ValueError(f"study {report!r} holds an object of type {type(loaded).__name__}, not an Optuna study")
+    return loaded
 
 
 def _chosen_trial(study: Any, number: int | None) -> Any:
@@ -141,6 +237,37 @@ def check_same_settings(study: Any, entry: dict[str, Any]) -> None:
             )
 
 
+def recorded_option(command: str, option: str) -> str | None:
+    """The value of ``option`` (``--algo``) in rl-zoo3's recorded command (the last one given, as argparse), else None.
+
+    rl-zoo3 records ``" ".join(sys.orig_argv)``; algorithm names and env ids hold no spaces.
+    """
+    words, found = command.split(), None
+    for word, following in zip(words, [*words[1:], None], strict=True):
+        if word == option and following is not None:
+            found = following
+        elif word.startswith(option + "="):
+            found = word[len(option) + 1 :]
+    return found
+
+
+def check_same_run(study: Any, algo: str, env_id: str) -> None:
+    """Check ``algo`` and ``env_id`` against the ``--algo`` and ``--env`` of the command rl-zoo3 recorded in ``study``.
+
+    :raises ValueError: naming the option, the study's value and the one given
+    """
+    command = study.user_attrs.get("command")
+    if not isinstance(command, str):
+        return  # not made by rl-zoo3's --optimize: nothing recorded to check
+    for option, given in (("--algo", algo), ("--env", env_id)):
+        recorded = recorded_option(command, option)
+        if recorded is not None and recorded != given:
+            raise ValueError(
+                f"the study {study.study_name!r} ran with {option} {recorded} (rl-zoo3 recorded its command), and "
+                f"{option} {given} was given: give {option} {recorded}"
+            )
+
+
 def _check_head(algo: str, policy: str, params: dict[str, Any]) -> None:
     drew = "param" if set(HEAD_SPACE) <= set(params) else None
     drew = "classic" if {UNUSED_PREFIX + name for name in HEAD_SPACE} <= set(params) else drew
@@ -161,8 +288,10 @@ def tuned_entry(study: Any, algo: str, env_id: str, entries: dict[str, dict[str,
     :param env_id: Its ``--env``
     :param entries: Its ``--conf-file``'s entries (:func:`~sb3_paramact.zoo.registry.read_conf_file`)
     :param trial: A finished trial of the study
-    :raises ValueError: if the file has no entry for the env, or the trial does not fit the study's policy
+    :raises ValueError: if the study ran another algorithm or env, the file has no entry for the env, or the trial
+        does not fit the study's policy
     """
+    check_same_run(study, algo, env_id)
     entry = conf_entry(entries, env_id)
     if entry is None:
         raise ValueError(f"the --conf-file has no entry for {env_id} (nor a default one); it has {list(entries)}")
@@ -222,6 +351,29 @@ def _yaml_policy_kwargs(policy_kwargs: Any) -> Any:
     return _source(policy_kwargs) if _has_class(policy_kwargs) else _plain(policy_kwargs)
 
 
+def write_replacing(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file beside it, synced, then renamed over ``path``.
+
+    A failed write (a full disk) removes the temporary file and leaves a file already at ``path`` as it was.
+
+    :raises OSError: if the file cannot be written
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as file:
+            file.write(text)
+            file.flush()
+            os.fsync(file.fileno())
+        mask = os.umask(0o022)  # read by setting it; set straight back
+        os.umask(mask)
+        os.chmod(name, 0o666 & ~mask)  # as open() would make it, not mkstemp's 0o600
+        os.replace(name, path)
+    except BaseException:
+        Path(name).unlink(missing_ok=True)
+        raise
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``sb3-paramact tuned``; returns the process exit code.
 
@@ -240,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
 
         conf_file = args.conf_file or hyperparams_file(args.algo)
         entries = read_conf_file(conf_file)
-        study = load_study(args.study, args.study_name)
+        study = load_study(args.study, args.study_name, args.trust_pickle)
         trial = _chosen_trial(study, args.trial)
         settings = tuned_entry(study, args.algo, args.env, entries, trial)
         if args.algo in KNOWN_ALGOS:
@@ -258,10 +410,10 @@ def main(argv: list[str] | None = None) -> int:
         print(text, end="")
         return 0
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text, encoding="utf-8")
+        write_replacing(args.out, text)
     except OSError as error:
-        parser.error(f"--out {str(args.out)!r} cannot be written: {error.strerror or error}")
+        kept = "; the existing file is kept" if args.out.is_file() else ""
+        parser.error(f"--out {str(args.out)!r} cannot be written: {error.strerror or error}{kept}")
     print(f"[tuned] trial {trial.number} (value {trial.value:g}) -> {args.out}", file=sys.stderr)
     return 0
 
