@@ -190,6 +190,7 @@ def _sqlite_without_optuna(path: Path) -> None:
     [
         ("garbage.log", b"garbage\nmore garbage\n", "cannot be read as an Optuna storage: JSONDecodeError: Expecting"),
         ("other.log", b'{"a": 1}\n{"b": 2}\n', "cannot be read as an Optuna storage: KeyError"),
+        ("empty.log", b"", "holds no Optuna study (an empty or unfinished storage)"),
         ("junk.db", b"junk" * 100, "'junk.db' is not an SQLite database (file is not a database)"),
         ("notes.db", None, "the SQLite file 'notes.db' holds no Optuna study"),
         ("s.json", b"{}", "is neither a journal .log file, a database URL (such as sqlite:///study.db) nor"),

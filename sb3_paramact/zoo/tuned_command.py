@@ -7,7 +7,8 @@ study's ``--conf-file`` entry with the trial's values over it, exactly as the tr
     sb3-paramact tuned logs/td3-param.log --study-name td3-param --algo td3 --env Pendulum-v1 \\
         --conf-file "$(sb3-paramact hyperparams td3)" --out best-param.yml
 
-Needs the ``zoo`` extra (rl-zoo3, Optuna).
+The study is read from its storage without running code from it; rl-zoo3's ``report_*.pkl``, a pickle, only with
+``--trust-pickle``. Needs the ``zoo`` extra (rl-zoo3, Optuna).
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def load_study(study: str, study_name: str | None, trust_pickle: bool = False) -
     storage = _storage(optuna, study)
     names = _reading(study, lambda: optuna.get_all_study_names(storage=storage))
     if not names:
-        raise ValueError(f"study {study!r} holds no study")
+        raise ValueError(f"study {study!r} holds no Optuna study (an empty or unfinished storage)")
     if study_name is None and len(names) != 1:
         raise ValueError(f"--study-name is needed: the storage {study!r} holds the studies {names}")
     if study_name is not None and study_name not in names:
