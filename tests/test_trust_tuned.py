@@ -134,7 +134,7 @@ def test_a_failed_out_write_keeps_the_old_file_and_leaves_no_temporary_file(
     assert line.startswith(f"sb3-paramact tuned: error: --out {str(out)!r} cannot be written: File too large")
     assert sorted(p.name for p in tmp_path.iterdir()) == (["best.yml"] if existing else [])
     if existing:
-        assert out.read_text(encoding="utf-8") == old and line.endswith("; the existing file is kept")
+        assert out.read_text(encoding="utf-8") == old and "; the existing file is kept" in line
 
 
 def test_out_is_replaced_with_the_permissions_open_gives(made: Path, tmp_path: Path) -> None:
@@ -166,7 +166,7 @@ def test_tuned_refuses_another_algo_or_env_than_the_study_ran(
     recorded = {"--algo": "td3", "--env": ENV_ID}[option]
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"sb3-paramact tuned: error: the study 's' ran with {option} {recorded} (rl-zoo3 recorded its command), "
-        f"and {option} {given} was given: give {option} {recorded}"
+        f"and {option} {given} was given: give {option} {recorded}; see 'sb3-paramact tuned --help'"
     )
 
 
