@@ -73,7 +73,8 @@ class StackedEngine:
         :param seeds: The seeds, distinct
         :param batched_actions: As in the constructor
         :param tune_allocator: As in the constructor
-        :raises ValueError: if ``seeds`` is empty or repeats a seed
+        :raises ValueError: if ``seeds`` is empty or repeats a seed, or if the models' settings differ (naming the
+            setting and the seeds)
         """
         seeds = list(seeds)
         if not seeds or len(set(seeds)) != len(seeds):
@@ -84,6 +85,7 @@ class StackedEngine:
             for seed in seeds:
                 models.append(make_model(seed))
                 streams.capture()
+        check_models(models, [f"seed {seed}" for seed in seeds])
         return cls(models, streams, batched_actions, tune_allocator)
 
     def learn(

@@ -23,17 +23,16 @@ from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
 from sb3_paramact.stacked.modules import NotStackable, StackedModule, actor_forward, critic_forward
 from sb3_paramact.stacked.sampling import draw_batches
+from sb3_paramact.stacked.settings import check_alike
 from sb3_paramact.stacked.streams import SeedStreams
 
-#: Settings every model of one stacked group must share (the update is one program for all of them).
-SHARED_SETTINGS: tuple[str, ...] = (
-    "batch_size", "gamma", "tau", "policy_delay", "target_policy_noise", "target_noise_clip", "gradient_steps",
-    "learning_starts", "n_envs",
-)  # fmt: skip
 
+def check_models(models: Sequence[Any], labels: Sequence[str] | None = None) -> None:
+    """Raise :class:`NotStackable` (a ``TypeError``) or ``ValueError`` unless ``models`` can train together.
 
-def check_models(models: Sequence[Any]) -> None:
-    """Raise :class:`NotStackable` (a ``TypeError``) or ``ValueError`` unless ``models`` can train together."""
+    :param models: The models of one group
+    :param labels: A name for each model in the messages (default: ``models[i]``), e.g. its seed
+    """
     if not models:
         raise ValueError("models must hold at least one TD3 or DDPG model")
     for i, model in enumerate(models):
@@ -64,15 +63,7 @@ def check_models(models: Sequence[Any]) -> None:
             )
         if model.actor_batch_norm_stats or model.critic_batch_norm_stats:
             raise NotStackable("the stacked engine does not run batch normalisation layers")
-        for name in SHARED_SETTINGS:
-            if getattr(model, name) != getattr(models[0], name):
-                raise ValueError(
-                    f"models[{i}].{name} = {getattr(model, name)!r} but "
-                    f"models[0].{name} = {getattr(models[0], name)!r}: "
-                    "a stacked group shares its settings"
-                )
-        if model.train_freq != models[0].train_freq:
-            raise ValueError(f"models[{i}].train_freq differs from models[0]'s: a stacked group shares its settings")
+    check_alike(models, labels)
 
 
 def check_stackable(model: Any) -> None:
@@ -169,8 +160,8 @@ class _OptimizerSync:
 class StackedTD3:
     """The actor, critic, targets and optimizers of N TD3/DDPG models, stacked, and their common update.
 
-    :param models: The models, built alike (:data:`SHARED_SETTINGS`); their current weights and optimizer
-        states are the starting point
+    :param models: The models, built alike (:func:`~sb3_paramact.stacked.settings.check_alike`); their current
+        weights and optimizer states are the starting point
     :param streams: The models' random streams
     :param seeds: The index in ``streams`` of each model (default: ``i`` for ``models[i]``)
     """
