@@ -22,6 +22,7 @@ from sb3_paramact.zoo.settings import (
     _check_noise,
     _import_dotted,
     _policy_class,
+    replay_buffer_class,
     validated,
 )
 
@@ -86,6 +87,8 @@ def build_model(
     learning_rate = kwargs.get("learning_rate")
     if isinstance(learning_rate, str):
         kwargs["learning_rate"] = LinearSchedule(float(learning_rate[len("lin_") :]), 0.0, 1.0)
+    if "replay_buffer_class" in kwargs:
+        kwargs["replay_buffer_class"] = replay_buffer_class(kwargs["replay_buffer_class"])
     if isinstance(kwargs.get("train_freq"), list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
     return ALGO_CLASSES[algo](
@@ -126,6 +129,32 @@ def build_callbacks(settings: dict[str, Any]) -> list[BaseCallback]:
     return callbacks
 
 
+#: The observation keys of a goal-conditioned env, which SB3's ``HerReplayBuffer`` reads.
+GOAL_KEYS: frozenset[str] = frozenset({"observation", "achieved_goal", "desired_goal"})
+
+
+def _check_buffer_fits(value: Any, env_id: str, observation_space: spaces.Space) -> None:
+    """Refuse a replay buffer that cannot store ``env_id``'s observations (SB3 asserts it deep in the build)."""
+    from stable_baselines3.common.buffers import DictReplayBuffer
+    from stable_baselines3.her import HerReplayBuffer
+
+    klass = replay_buffer_class(value)
+    if klass is None:
+        return
+    is_dict = isinstance(observation_space, spaces.Dict)
+    keys = set(observation_space.spaces) if isinstance(observation_space, spaces.Dict) else set()
+    if issubclass(klass, HerReplayBuffer) and not keys >= GOAL_KEYS:
+        raise ValueError(
+            f"replay_buffer_class={klass.__name__} needs a goal-conditioned env (a Dict observation space with keys "
+            f"{sorted(GOAL_KEYS)}); {env_id} observes {observation_space}"
+        )
+    if issubclass(klass, DictReplayBuffer) != is_dict:
+        raise ValueError(
+            f"replay_buffer_class={klass.__name__} does not fit {env_id}'s observations ({observation_space}): a Dict "
+            "observation space needs a DictReplayBuffer, any other a ReplayBuffer that is not one"
+        )
+
+
 def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
     """Build, once and cheaply, what a run of ``settings`` would build: the policy, the callbacks, the noise.
 
@@ -153,6 +182,7 @@ def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
             f"env {env_id!r} with env_kwargs={settings.get('env_kwargs')!r} cannot be made: {error}"
         ) from None
     try:
+        _check_buffer_fits(settings.get("replay_buffer_class"), env_id, env.observation_space)
         make_action_noise(settings.get("noise_type"), settings.get("noise_std"), env.action_space)
         policy_class = _policy_class(algo, settings["policy"])
         try:

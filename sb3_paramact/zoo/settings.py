@@ -320,6 +320,58 @@ def _check_callback(value: Any) -> None:
         )
 
 
+def _replay_buffers() -> dict[str, type]:
+    """SB3's replay buffers by class name, as rl-zoo3's YAML names them (``replay_buffer_class: HerReplayBuffer``)."""
+    from stable_baselines3 import her
+    from stable_baselines3.common import buffers
+
+    return {
+        name: found
+        for module in (buffers, her)
+        for name, found in vars(module).items()
+        if isinstance(found, type) and issubclass(found, buffers.ReplayBuffer)
+    }
+
+
+def replay_buffer_class(value: Any) -> type | None:
+    """``replay_buffer_class`` as the class it names: a class, one of SB3's buffer names, or a dotted class path.
+
+    :param value: The setting's value (None: SB3's default buffer)
+    :raises ValueError: for a value that names no class, or a class that is not an SB3 ``ReplayBuffer``
+    """
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    known = _replay_buffers()
+    if value is None or isinstance(value, type):
+        found = value
+    elif isinstance(value, str) and value in known:
+        found = known[value]
+    elif isinstance(value, str) and "." in value:
+        try:
+            found = _import_dotted(value, "replay_buffer_class")
+        except TypeError as error:
+            raise ValueError(str(error)) from None
+    else:
+        raise ValueError(f"replay_buffer_class must be one of {sorted(known)} or a dotted class path, got {value!r}")
+    if found is not None and not issubclass(found, ReplayBuffer):
+        raise ValueError(f"replay_buffer_class must be a subclass of SB3's ReplayBuffer, got {found.__qualname__}")
+    return found
+
+
+def _check_replay_buffer(settings: dict[str, Any]) -> None:
+    """Check ``replay_buffer_class`` (kept as given; :func:`replay_buffer_class` resolves it) and parse a
+    ``replay_buffer_kwargs`` string as rl-zoo3 reads it."""
+    replay_buffer_class(settings.get("replay_buffer_class"))
+    kwargs = settings.get("replay_buffer_kwargs")
+    if isinstance(kwargs, str):
+        try:
+            settings["replay_buffer_kwargs"] = kwargs = parse_policy_kwargs(kwargs)
+        except ValueError as error:
+            raise ValueError(f"replay_buffer_kwargs: {error}") from None
+    if kwargs is not None and not isinstance(kwargs, dict):
+        raise ValueError(f"replay_buffer_kwargs must be a mapping such as {{n_sampled_goal: 4}}, got {kwargs!r}")
+
+
 def _policy_class(algo: str, policy: Any) -> type:
     if isinstance(policy, type):
         return policy
@@ -472,6 +524,7 @@ def validate_settings(algo: str, settings: dict[str, Any]) -> Settings:
     if "train_freq" in settings:
         _check_train_freq(settings["train_freq"])
     _check_noise(settings)
+    _check_replay_buffer(settings)
     check_caps_arguments(settings)
     if "callback" in settings:
         _check_callback(settings["callback"])
