@@ -1,4 +1,5 @@
-"""Gymnasium wrappers that change how the environment's actuators respond to the agent's actions."""
+"""Wrappers of a training environment: a model of imperfect actuators (:class:`ActuatorResponseWrapper`), and a
+check that stops a run at its first non-finite value (:class:`FiniteCheck`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 #: Names of the response parameters, in the order the effects are applied (the lag acts last).
 RESPONSE_PARAMETERS: tuple[str, ...] = ("deadzone", "gain", "bias", "saturation", "time_constant")
@@ -306,6 +309,59 @@ class ActuatorResponseWrapper(gym.ActionWrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         return self.env.step(self.action(action))
+
+
+class NonFiniteError(ValueError):
+    """A NaN or an infinity reached a training environment (:class:`FiniteCheck`)."""
+
+
+class FiniteCheck(VecCheckNan):
+    """SB3's :class:`~stable_baselines3.common.vec_env.VecCheckNan` that raises one line naming the step.
+
+    Checks the actions a model sends and the observations and rewards the environment returns; the first NaN or
+    infinity raises :class:`NonFiniteError`: ``training step 1234: found nan in actions (from the model)``.
+
+    :param venv: The vectorised training environment
+    :param name: What the environment trains, for the message (e.g. a run id)
+    """
+
+    def __init__(self, venv: VecEnv, name: str = "") -> None:
+        super().__init__(venv, raise_exception=True)
+        self.name = name
+        self.steps = 0
+
+    def _refuse(self, where: str, **values: Any) -> None:
+        found = [f"{kind} in {part}" for key, value in values.items() for part, kind in self._found(key, value)]
+        if found:
+            prefix = f"{self.name}: " if self.name else ""
+            raise NonFiniteError(f"{prefix}training step {self.steps}: found {', '.join(found)} ({where})")
+
+    def _found(self, name: str, value: Any) -> list[tuple[str, str]]:
+        if isinstance(value, dict):
+            return [pair for key, item in value.items() for pair in self._found(f"{name}.{key}", item)]
+        if isinstance(value, tuple):
+            return [pair for i, item in enumerate(value) for pair in self._found(f"{name}.{i}", item)]
+        array = np.asarray(value)
+        # One pass over the values when all is well: SB3's own check makes four.
+        return [] if np.isfinite(array).all() else self.check_array_value(name, array)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.steps += 1
+        self._refuse("from the model", actions=actions)
+        self._actions = actions
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        self._refuse("from the environment", observations=observations, rewards=rewards)
+        self._observations = observations
+        return observations, rewards, dones, infos
+
+    def reset(self) -> VecEnvObs:
+        observations = self.venv.reset()
+        self._refuse("from the environment's reset", observations=observations)
+        self._observations = observations
+        return observations
 
 
 def parse_per_actuator(text: str, name: str) -> float | list[float]:

@@ -8,8 +8,10 @@ from typing import Any
 from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.variants import VARIANTS
-from sb3_paramact.experiments.compare.spec import ENGINES, RunSpec
+from sb3_paramact.experiments.compare.spec import ENGINES, MAX_SEED, RunSpec
 from sb3_paramact.experiments.compare.stacked_worker import check_stacked_cell
+from sb3_paramact.experiments.compare.worker import check_run
+from sb3_paramact.stacked import ENGINE_NAME
 from sb3_paramact.zoo.building import check_buildable
 from sb3_paramact.zoo.registry import conf_entry, known_envs, read_conf_file
 from sb3_paramact.zoo.settings import refuse_unapplied
@@ -50,14 +52,8 @@ def read_conf_entries(
     return found
 
 
-def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
-    """Every run of ``preset`` for ``variants``, with ``overrides`` over the preset's own.
-
-    Each env and variant's settings are built once here (policy, callbacks, noise), so that a bad setting
-    fails before any run starts.
-
-    :raises ValueError: naming the bad env, setting or value
-    """
+def _check_preset(preset: Preset) -> None:
+    """Refuse the grid's own options that no run could apply: the episode cap, engine, envs and seeds."""
     if preset.max_steps is not None and preset.max_steps < MIN_STEPS:
         raise ValueError(
             f"--max-steps must be at least {MIN_STEPS}: the smoothness of a test episode compares consecutive "
@@ -68,6 +64,20 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
     repeated = sorted({env for env in preset.envs if preset.envs.count(env) > 1})
     if repeated:
         raise ValueError(f"--envs must be distinct (each env is one set of runs), got {repeated} more than once")
+    out_of_range = [seed for seed in preset.seeds if not 0 <= seed <= MAX_SEED]
+    if out_of_range:
+        raise ValueError(f"--seeds must lie in 0..{MAX_SEED} (the range SB3 seeds numpy with), got {out_of_range}")
+
+
+def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
+    """Every run of ``preset`` for ``variants``, with ``overrides`` over the preset's own.
+
+    Each env and variant's settings are built once here (policy, callbacks, noise), so that a bad setting
+    fails before any run starts.
+
+    :raises ValueError: naming the bad env, setting or value
+    """
+    _check_preset(preset)
     given = {env for env, _ in preset.conf_entries}
     unknown = [env for env in preset.envs if env not in known_envs(preset.algo) and env not in given]
     if unknown:
@@ -85,6 +95,11 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
             own = merged if entry is None else {**budget, **overrides}
             settings = chosen.settings(preset.algo, env_id, own, preset.n_timesteps, entry)
             refuse_unapplied(settings, f"the {algo} settings of {env_id} (registry and preset):")
+            if preset.train_episode_steps is not None and "max_episode_steps" in (settings.get("env_kwargs") or {}):
+                raise ValueError(
+                    f"--train-episode-steps and env_kwargs' max_episode_steps both cut {env_id}'s training episodes: "
+                    "give one"
+                )
             n_timesteps = int(settings["n_timesteps"])
             check_buildable(algo, env_id, settings)
             eval_freq = preset.eval_freq or max(1, n_timesteps // 20)
@@ -106,6 +121,8 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
                         engine=preset.engine,
                     )
                 )
-            if preset.engine != "sb3" and preset.seeds:
-                check_stacked_cell(specs[-1])
+            # Every engine's runs alike, before any starts: the cell's first run built, its env stepped once.
+            if preset.seeds:
+                check_cell = check_stacked_cell if preset.engine == ENGINE_NAME else check_run
+                check_cell(specs[-len(preset.seeds)])
     return specs

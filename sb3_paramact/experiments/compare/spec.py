@@ -12,6 +12,9 @@ from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE, TEST_SEED_BASE
 #: What trains a grid's runs: SB3's ``learn`` (one seed per process), or the stacked engine (a cell's seeds together).
 ENGINES: tuple[str, ...] = ("sb3", "stacked")
 
+#: The largest seed: SB3's ``set_random_seed`` seeds numpy's legacy generator, which takes ``0 .. 2**32 - 1``.
+MAX_SEED = 2**32 - 1
+
 
 @dataclass(frozen=True)
 class RunSpec:

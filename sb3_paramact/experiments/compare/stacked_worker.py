@@ -19,7 +19,13 @@ from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.experiments.compare.spec import RunSpec
-from sb3_paramact.experiments.compare.worker import BestCheckpointCallback, CompareTask, finish_run, training_env
+from sb3_paramact.experiments.compare.worker import (
+    BestCheckpointCallback,
+    CompareTask,
+    check_run,
+    finish_run,
+    training_env,
+)
 from sb3_paramact.stacked import ENGINE_NAME, StackedEngine, check_stackable
 from sb3_paramact.zoo.building import build_callbacks, build_model
 
@@ -65,13 +71,14 @@ def check_stacked_cell(spec: RunSpec) -> None:
         raise ValueError(
             f"--engine {ENGINE_NAME} trains {list(STACKED_ALGOS)}, not {spec.algo!r} (variant {spec.variant!r})"
         )
-    model = build_model(spec.algo, training_env(spec), spec.settings, seed=spec.seed)
+    check_run(spec, lambda model: _check_stackable(spec, model))
+
+
+def _check_stackable(spec: RunSpec, model: Any) -> None:
     try:
         check_stackable(model)
     except (TypeError, ValueError) as error:
         raise ValueError(f"--engine {ENGINE_NAME}: {spec.env_id} {spec.variant}: {error}") from None
-    finally:
-        model.env.close()  # type: ignore[union-attr]
 
 
 def execute_stacked(task: StackedTask | CompareTask, reporter: StepReporter) -> RunOutput:

@@ -7,8 +7,10 @@ serves a local process pool and a Ray cluster whose workers do not share the dri
 from __future__ import annotations
 
 import io
+import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,9 +19,12 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_paramact.common.evaluation import BatchedPolicy, evaluate_episodes
 from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
+from sb3_paramact.common.wrappers import FiniteCheck, NonFiniteError
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
@@ -57,6 +62,10 @@ class BestCheckpointCallback(BaseCallback):
         )
         rewards = np.array([r.reward for r in results])
         mean = float(rewards.mean())
+        if not math.isfinite(mean):
+            raise NonFiniteError(
+                f"training step {self.num_timesteps}: the checkpoint evaluation's mean reward is {mean}"
+            )
         self.curve.append({"timestep": int(self.num_timesteps), "mean": mean, "std": float(rewards.std())})
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/std_reward", float(rewards.std()))
@@ -130,16 +139,54 @@ def trace_episode(model: BaseAlgorithm, spec: RunSpec) -> dict[str, np.ndarray]:
     return trace
 
 
-def training_env(spec: RunSpec) -> Any:
-    """The env id to train on, or with ``spec.train_episode_steps`` set, the env with training episodes cut at
-    that length by a ``TimeLimit`` (a truncation, which SB3's replay buffer does not treat as terminal)."""
-    if spec.train_episode_steps is None:
-        return spec.env_id
-    import gymnasium as gym
-    from gymnasium.wrappers import TimeLimit
+def training_env(spec: RunSpec) -> VecEnv:
+    """The env a run trains on, wrapped as SB3 wraps an env it is given (``Monitor``, ``DummyVecEnv``) and checked
+    for NaN and infinity (:class:`~sb3_paramact.common.wrappers.FiniteCheck`: the run stops at the first one).
 
-    env = gym.make(spec.env_id, **(spec.settings.get("env_kwargs") or {}))
-    return TimeLimit(env, max_episode_steps=spec.train_episode_steps)
+    With ``spec.train_episode_steps`` set, the env is made with that time limit in place of its own, so that a cut
+    above the env's own limit applies too; a truncation, which SB3's replay buffer does not treat as terminal.
+    """
+    import gymnasium as gym
+
+    kwargs = dict(spec.settings.get("env_kwargs") or {})
+    if spec.train_episode_steps is not None:
+        kwargs["max_episode_steps"] = spec.train_episode_steps
+    env = Monitor(gym.make(spec.env_id, **kwargs))
+    return FiniteCheck(DummyVecEnv([lambda: env]))
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(f"{type(error).__name__}: {error}".split())
+
+
+def check_run(spec: RunSpec, check_model: Callable[[BaseAlgorithm], None] | None = None) -> None:
+    """Build ``spec``'s training env and model as its run will, step the env once, and train nothing.
+
+    Meant for the grid, before any run starts, for every engine alike.
+
+    :param spec: The run
+    :param check_model: A further check of the built model (an engine's); its ``ValueError``/``TypeError`` passes
+    :raises ValueError: naming the run's env, variant and what failed
+    """
+    where = f"{spec.env_id} {spec.variant} (seed {spec.seed})"
+    try:
+        model = build_model(spec.algo, training_env(spec), spec.settings, seed=spec.seed)
+    except Exception as error:  # whatever SB3 or the env raises, the grid refuses in one line
+        raise ValueError(f"{where}: the model cannot be built: {_one_line(error)}") from None
+    env = model.get_env()
+    assert env is not None
+    try:
+        env.reset()
+        env.step(np.stack([model.action_space.sample()]))
+    except Exception as error:
+        kwargs = spec.settings.get("env_kwargs")
+        raise ValueError(
+            f"{where}: the training env (env_kwargs={kwargs!r}) fails its first step: {_one_line(error)}"
+        ) from None
+    finally:
+        env.close()
+    if check_model is not None:
+        check_model(model)
 
 
 def _read_tree(root: Path, prefix: str) -> dict[str, bytes]:
