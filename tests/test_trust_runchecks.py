@@ -26,6 +26,7 @@ from sb3_paramact.experiments.compare.stacked_worker import StackedTask, execute
 from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, training_env
 from sb3_paramact.stacked import StackedEngine
 from sb3_paramact.zoo.building import build_model
+from sb3_paramact.zoo.settings import validate_settings
 
 #: A grid of one tiny run that builds in a moment.
 TINY = [
@@ -115,6 +116,13 @@ def test_a_replay_buffer_named_as_rl_zoo3_names_it_is_built() -> None:
     spec = tiny_spec("--set", "replay_buffer_class=ReplayBuffer", "--set", "replay_buffer_kwargs=dict()")
     model = build_model(spec.algo, training_env(spec), spec.settings, seed=0)
     assert type(model.replay_buffer) is ReplayBuffer
+
+
+def test_replay_buffer_kwargs_are_read_as_rl_zoo3_reads_them_and_nothing_is_evaluated() -> None:
+    settings = validate_settings("td3", {"policy": "MlpPolicy", "replay_buffer_kwargs": "dict(n_sampled_goal=4)"})
+    assert settings["replay_buffer_kwargs"] == {"n_sampled_goal": 4}
+    with pytest.raises(ValueError, match=r"^replay_buffer_kwargs 'dict\(x=os.system\)': 'os.system' is not allowed"):
+        validate_settings("td3", {"policy": "MlpPolicy", "replay_buffer_kwargs": "dict(x=os.system)"})
 
 
 @pytest.mark.parametrize("engine", ["sb3", "stacked"])

@@ -160,22 +160,26 @@ def refuse_unapplied(settings: dict[str, Any], source: str, applied: Collection[
             )
 
 
-def parse_policy_kwargs(text: str) -> dict[str, Any]:
+def parse_policy_kwargs(text: str, name: str = "policy_kwargs") -> dict[str, Any]:
     """Parse a zoo-style ``policy_kwargs`` string such as ``"dict(net_arch=[400, 300], activation_fn=nn.ReLU)"``.
 
     Only literals, ``dict(...)`` with keyword arguments and attributes of ``nn``, ``th`` and ``np`` naming a
     class are accepted; nothing is evaluated.
 
     :param text: The string, as rl-zoo3 would ``eval`` it
+    :param name: The setting it is, for the messages (``replay_buffer_kwargs`` takes the same form)
     :raises ValueError: if the string is anything else or not a mapping
     """
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as error:
-        raise ValueError(f"policy_kwargs {text!r} is not a valid expression: {error.msg}") from error
-    value = _safe_value(tree.body, text)
+        raise ValueError(f"{name} {text!r} is not a valid expression: {error.msg}") from error
+    try:
+        value = _safe_value(tree.body, text)
+    except ValueError as error:
+        raise ValueError(str(error).replace("policy_kwargs", name, 1)) from None
     if not isinstance(value, dict):
-        raise ValueError(f"policy_kwargs must describe a mapping, got {text!r}")
+        raise ValueError(f"{name} must describe a mapping, got {text!r}")
     return value
 
 
@@ -364,10 +368,7 @@ def _check_replay_buffer(settings: dict[str, Any]) -> None:
     replay_buffer_class(settings.get("replay_buffer_class"))
     kwargs = settings.get("replay_buffer_kwargs")
     if isinstance(kwargs, str):
-        try:
-            settings["replay_buffer_kwargs"] = kwargs = parse_policy_kwargs(kwargs)
-        except ValueError as error:
-            raise ValueError(f"replay_buffer_kwargs: {error}") from None
+        settings["replay_buffer_kwargs"] = kwargs = parse_policy_kwargs(kwargs, "replay_buffer_kwargs")
     if kwargs is not None and not isinstance(kwargs, dict):
         raise ValueError(f"replay_buffer_kwargs must be a mapping such as {{n_sampled_goal: 4}}, got {kwargs!r}")
 
