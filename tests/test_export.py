@@ -642,9 +642,8 @@ def test_cli_safe_load(tmp_path: Path) -> None:
     )
     with pytest.raises(ValueError, match="safe_env needs algo"):
         load_model(tmp_path / "m.zip", safe_env="Pendulum-v1")
-    with pytest.raises(SystemExit) as info:  # a VecNormalize file is a pickle: not with --safe-env
-        cli_main([*args, "--algo", "td3", "--safe-env", "Pendulum-v1", "--vecnormalize", "v.pkl"])
-    assert info.value.code == 2
+    code = cli_main([*args, "--algo", "td3", "--safe-env", "Pendulum-v1", "--vecnormalize", "v.pkl"])
+    assert code == 1  # a VecNormalize file is read without unpickling, so it may go with --safe-env
 
 
 def test_cli_reports_what_it_wrote(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -59,8 +59,22 @@ class InputSpec:
     channels_last: bool = False
 
 
+def _transposable(space: spaces.Space) -> bool:
+    return isinstance(space, spaces.Box) and is_image_space(space) and is_image_space_channels_first(space)
+
+
+def transposable_images(observation_space: spaces.Space) -> list[str]:
+    """The inputs that ``channels_last`` takes as ``(H, W, C)``: the channel-first image spaces, by input name.
+
+    :param observation_space: The policy's observation space
+    """
+    if isinstance(observation_space, spaces.Dict):
+        return [spec.name for spec in input_specs(observation_space) if _transposable(observation_space[str(spec.key)])]
+    return ["obs"] if _transposable(observation_space) else []
+
+
 def _spec(name: str, key: str | None, space: spaces.Box, channels_last: bool) -> InputSpec:
-    if channels_last and is_image_space(space) and is_image_space_channels_first(space):
+    if channels_last and _transposable(space):
         channels, height, width = space.shape
         return InputSpec(name, key, (height, width, channels), space.dtype.name, channels_last=True)
     return InputSpec(name, key, tuple(space.shape), space.dtype.name)
@@ -72,18 +86,25 @@ def input_specs(observation_space: spaces.Space, channels_last: bool = False) ->
     :param observation_space: The policy's observation space
     :param channels_last: Take channel-first image observations as ``(H, W, C)`` instead
     :raises TypeError: for a space that is neither a ``Box`` nor a ``Dict`` of ``Box`` spaces
+    :raises ValueError: for ``channels_last`` without a channel-first image in the space (it would do nothing)
     """
     if isinstance(observation_space, spaces.Box):
-        return [_spec("obs", None, observation_space, channels_last)]
-    if isinstance(observation_space, spaces.Dict):
+        specs = [_spec("obs", None, observation_space, channels_last)]
+    elif isinstance(observation_space, spaces.Dict):
         specs = []
         for index, (key, space) in enumerate(observation_space.spaces.items()):
             if not isinstance(space, spaces.Box):
                 raise TypeError(f"export supports Dict observations of Box spaces only; key {key!r} is {space!r}")
             name = f"obs_{key}" if re.fullmatch(r"\w+", key) else f"obs_{index}"
             specs.append(_spec(name, key, space, channels_last))
-        return specs
-    raise TypeError(f"export supports Box and Dict observation spaces, got {observation_space!r}")
+    else:
+        raise TypeError(f"export supports Box and Dict observation spaces, got {observation_space!r}")
+    if channels_last and not any(spec.channels_last for spec in specs):
+        raise ValueError(
+            "channels_last=True applies to image observations only (channel-first uint8 images, taken as "
+            f"(H, W, C)); the observation space {observation_space} has none"
+        )
+    return specs
 
 
 class _ObsNormalizer(nn.Module):
@@ -202,6 +223,24 @@ def _gaussian_forwards() -> set[Any]:
     return forwards
 
 
+def check_finite(module: nn.Module, prefix: str = "") -> None:
+    """Refuse a module whose weights or saved buffers hold NaN or inf: its actions would be NaN or saturated.
+
+    :param module: The network to check (its ``state_dict``: parameters and persistent buffers)
+    :param prefix: Put before each tensor's name in the message (``"actor."``: the name in the policy's state dict)
+    :raises ValueError: naming the first non-finite tensor and how many others there are
+    """
+    broken = [(name, tensor) for name, tensor in module.state_dict().items() if not bool(th.isfinite(tensor).all())]
+    if broken:
+        name, tensor = broken[0]
+        bad = int((~th.isfinite(tensor)).sum())
+        others = f", and {len(broken) - 1} other tensors too" if len(broken) > 1 else ""
+        raise ValueError(
+            f"cannot export a model with non-finite weights: {prefix}{name} holds {bad} NaN or inf values of "
+            f"{tensor.numel()}{others} (a diverged or corrupt model)"
+        )
+
+
 def clips_after_unscale(policy: BasePolicy) -> bool:
     """Whether ``predict`` clips the unscaled action of this squashed policy to the bounds.
 
@@ -229,8 +268,9 @@ class DeployedActor(nn.Module):
     :param channels_last: Take image observations as ``(H, W, C)``, the layout of an env that SB3 wrapped
         in ``VecTransposeImage``, and transpose them in the graph (``predict`` accepts both layouts)
     :raises TypeError: for an unsupported policy, observation or action space
-    :raises ValueError: for ``activation_params`` without a parameterised head, or a ``VecNormalize``
-        whose statistics do not fit the observation space
+    :raises ValueError: for ``activation_params`` without a parameterised head, a ``VecNormalize``
+        whose statistics do not fit the observation space, ``channels_last`` without image observations, or
+        non-finite weights in the actor
     """
 
     low: th.Tensor
@@ -250,6 +290,7 @@ class DeployedActor(nn.Module):
             raise TypeError(f"export supports Box action spaces only, got {action_space!r}")
         self.specs = input_specs(policy.observation_space, channels_last)
         self.mode = deterministic_actor(policy)
+        check_finite(self.mode.actor, prefix="actor.")
         self.activation_params = bool(activation_params)
         if self.activation_params and not has_param_head(self.mode.actor):
             raise ValueError(

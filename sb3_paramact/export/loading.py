@@ -3,6 +3,7 @@
 The algorithm is read off the zip: the policy class stored in its ``data`` entry decides which class
 loads it. Like ``BaseAlgorithm.load``, this unpickles the file, which can run code from it: for a file of
 unknown origin pass ``safe_env`` (and ``algo``) to load it with :mod:`sb3_paramact.common.safe_load` instead.
+A ``VecNormalize`` file is always read without running code from it (:mod:`sb3_paramact.export.vec_normalize_file`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_paramact.algorithms import algorithm_classes as all_algorithm_classes
 from sb3_paramact.common.safe_load import file_algorithms, safe_load, stored_policy_reference, weights_only_reason
+from sb3_paramact.export.vec_normalize_file import read_vec_normalize
 
 
 def algorithm_classes() -> dict[str, type[BaseAlgorithm]]:
@@ -165,20 +167,12 @@ def load_model(path: str | Path, algo: str | None = None, safe_env: str | None =
 
 
 def load_vec_normalize(path: str | Path) -> VecNormalize:
-    """Read the ``VecNormalize`` statistics saved by ``vec_normalize.save(path)`` (no environment needed).
+    """Read the ``VecNormalize`` statistics saved by ``vec_normalize.save(path)``, running no code from the file.
+
+    No environment is needed; see :func:`sb3_paramact.export.vec_normalize_file.read_vec_normalize`.
 
     :param path: A ``.pkl`` file written by ``VecNormalize.save``
     :raises FileNotFoundError: if the file does not exist
-    :raises ValueError: if the file is not a pickled ``VecNormalize``
+    :raises ValueError: if the file is not a saved ``VecNormalize`` or refers to any other class or function
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"VecNormalize file {str(path)!r} does not exist")
-    try:
-        with path.open("rb") as file:
-            vec_normalize = pickle.load(file)
-    except Exception as error:  # a corrupt pickle raises anything from UnpicklingError to EOFError
-        raise ValueError(f"{str(path)!r} is not a saved VecNormalize: {error}") from error
-    if not isinstance(vec_normalize, VecNormalize):
-        raise ValueError(f"{str(path)!r} holds a {type(vec_normalize).__name__}, not a saved VecNormalize")
-    return vec_normalize
+    return read_vec_normalize(path)

@@ -215,11 +215,21 @@ class WriteError(OSError):
         return str(self.strerror)
 
 
+#: The temporary files being written now, for :func:`remove_temporary_files`.
+_TEMPORARY_FILES: set[Path] = set()
+
+
+def remove_temporary_files() -> None:
+    """Remove the temporary files of the writes in progress: for a signal handler that ends the process at once."""
+    for tmp in list(_TEMPORARY_FILES):
+        tmp.unlink(missing_ok=True)
+
+
 def write_replacing(path: Path, write: Callable[[Path], object], verify: Callable[[Path], None]) -> None:
     """Write a file through a temporary file beside it: ``write(tmp)``, ``verify(tmp)``, then rename to ``path``.
 
     On any failure (a full disk, a check that fails) the temporary file is removed and a file already at
-    ``path`` is kept as it was.
+    ``path`` is kept as it was; :func:`remove_temporary_files` removes it for a process ended by a signal.
 
     :param path: The file to (re)place
     :param write: Writes the content to the path it is given
@@ -232,8 +242,9 @@ def write_replacing(path: Path, write: Callable[[Path], object], verify: Callabl
         path.parent.mkdir(parents=True, exist_ok=True)
         # The real suffix last: writers may pick the format from it.
         fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
-        os.close(fd)
         tmp = Path(name)
+        _TEMPORARY_FILES.add(tmp)
+        os.close(fd)
         write(tmp)
         verify(tmp)
         mask = os.umask(0o022)
@@ -247,6 +258,9 @@ def write_replacing(path: Path, write: Callable[[Path], object], verify: Callabl
             kept = "; the existing file is kept" if path.is_file() else ""
             raise WriteError(error.errno, f"cannot write {path}: {error.strerror or error}{kept}", str(path)) from error
         raise
+    finally:
+        if tmp is not None:
+            _TEMPORARY_FILES.discard(tmp)
 
 
 def read_metadata(path: str | Path) -> dict:
