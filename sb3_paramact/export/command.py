@@ -172,7 +172,8 @@ def _exit_on_signals(out: Path, before: tuple[int, int] | None) -> Iterator[None
         writers = sys.modules.get("sb3_paramact.export.writers")  # not imported yet: no file is being written
         if writers is not None:
             writers.remove_temporary_files()
-        print(_interrupted(signum, out, before), file=sys.stderr, flush=True)
+        with contextlib.suppress(OSError):  # a closed stderr must not keep the process alive
+            print(_interrupted(signum, out, before), file=sys.stderr, flush=True)
         os._exit(128 + signum)
 
     previous: dict[signal.Signals, Any] = {}

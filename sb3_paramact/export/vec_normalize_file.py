@@ -43,9 +43,10 @@ class _Record:
     """A pickled object of an allowed class, kept as its state dict; no method of the real class runs."""
 
     label = "object"
+    state: Any = None  # also for an object the file creates without a state
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
-        self.state: Any = None
+        pass
 
     def __setstate__(self, state: Any) -> None:
         self.state = state
