@@ -152,7 +152,8 @@ def test_out_that_is_an_input_is_refused(
     result = run_export("m.zip", "--format", "onnx", "--out", "m.zip")  # as typed in the issue
     assert result.returncode == 2, result.stderr
     assert last_line(result.stderr) == (
-        "sb3-paramact export: error: --out 'm.zip' is the model file 'm.zip', an input: give another file to write"
+        "sb3-paramact export: error: --out 'm.zip' is the model file 'm.zip', an input: give another file to write; "
+        "see 'sb3-paramact export --help'"
     )
     cases = {
         "hard.zip": "the model",
