@@ -541,7 +541,7 @@ def _bad_files(folder: Path) -> dict[str, tuple[Path, str]]:
         "text": (text, "is not a zip file"),
         "no data": (no_data, "has no 'data' entry"),
         "garbage": (garbage, "is a corrupt SB3 model file"),
-        "corrupt": (truncated, "is a corrupt SB3 model file"),
+        "corrupt": (truncated, r"its member .data. cannot be read \(Bad CRC-32"),
         "ppo": (ppo, r"ActorCriticPolicy cannot be exported: export supports subclasses of TD3Policy, SACPolicy"),
     }
 

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -247,3 +248,14 @@ def test_non_finite_weights_are_refused(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match=r"actor\.mu\.2\.weight holds 1 NaN or inf values of 8 \("):
             export_onnx(model, tmp_path / "a.onnx", check=check)
     assert not (tmp_path / "a.onnx").exists()
+
+
+def test_a_data_member_past_the_limit_is_refused_before_it_inflates(tmp_path: Path) -> None:
+    from sb3_paramact.export.loading import load_model
+
+    bomb = tmp_path / "bomb.zip"
+    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("data", b" " * (64 * 2**20))  # 64 MiB of spaces, a few tens of KB compressed
+    assert bomb.stat().st_size < 2**20
+    with pytest.raises(ValueError, match="max_data_bytes"):
+        load_model(bomb, algo="td3", safe_env="Pendulum-v1")

@@ -20,6 +20,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_paramact.algorithms import algorithm_classes as all_algorithm_classes
+from sb3_paramact.common.model_zip import ModelZip
 from sb3_paramact.common.safe_load import file_algorithms, safe_load, stored_policy_reference, weights_only_reason
 from sb3_paramact.export.vec_normalize_file import read_vec_normalize
 
@@ -39,13 +40,15 @@ def _read_data(path: Path) -> dict[str, Any]:
         raise FileNotFoundError(f"model file {str(path)!r} does not exist")
     if not zipfile.is_zipfile(path):
         raise ValueError(f"{str(path)!r} is not a zip file; expected an SB3 model saved with model.save()")
+    # Read within safe_load's size limits: the file may be of unknown origin (--safe-env).
+    with ModelZip(path) as archive:
+        if "data" not in archive.names():
+            raise ValueError(f"{str(path)!r} is a zip file but not an SB3 model: it has no 'data' entry")
+        blob = archive.read("data")
     try:
-        with zipfile.ZipFile(path) as archive:
-            if "data" not in archive.namelist():
-                raise ValueError(f"{str(path)!r} is a zip file but not an SB3 model: it has no 'data' entry")
-            data = json.loads(archive.read("data").decode("utf-8"))
-    except (zipfile.BadZipFile, UnicodeDecodeError, json.JSONDecodeError, OSError) as error:
-        raise ValueError(f"{str(path)!r} is a corrupt SB3 model file: {error}") from error
+        data = json.loads(blob.decode("utf-8"))
+    except (UnicodeDecodeError, RecursionError, ValueError) as error:  # ValueError: JSONDecodeError and the like
+        raise ValueError(f"{str(path)!r} is a corrupt SB3 model file: {error}") from None
     if not isinstance(data, dict):
         raise ValueError(f"{str(path)!r} is a corrupt SB3 model file: its 'data' entry is not a JSON object")
     return data
@@ -147,7 +150,7 @@ def load_model(path: str | Path, algo: str | None = None, safe_env: str | None =
             env = gym.make(safe_env)
         except gym.error.Error as error:
             raise ValueError(f"safe_env {safe_env!r} is not a gymnasium environment id: {_one_line(error)}") from None
-        return safe_load(path, algos[algo], env, device="cpu")
+        return safe_load(path, algos[algo], env, device="cpu", buffer_size=1)  # no replay buffer to export
     if algo is None:
         algo_class = algorithm_for(policy_class_of(path))
     else:
