@@ -93,23 +93,19 @@ class ParamTanh(nn.Module):
     At initialisation both branch weights are zero, ``c_0 = 0`` and ``c_k`` is set so that ``k = k_init``
     everywhere: the head is then exactly ``tanh(k_init * x)`` (plain ``tanh(x)`` for ``k_init=1``).
 
-    Args:
-        num_actuators: ``n``, the size of the pre-action ``x`` and of the output.
-        branch_features: size of the branch input ``b``; ``None`` means ``n`` (branch from ``x``).
-        k_range: ``(k_min, k_max)``, the bounds of the slope, with ``0 < k_min < k_init < k_max``.
-        k_init: the slope everywhere at initialisation.
-        squash: ``"tanh"`` or ``"sigmoid"``.
-        weight_norm: weight-normalise both branches, ``W = g * V / ||V||`` per output row (the paper's
-            remedy for exploding gradients); at initialisation ``g = 0``.
+    Shapes: ``x`` is ``(*, n)``, the branch input ``(*, branch_features)``, the output ``(*, n)`` in [-1, 1].
+    Without weight normalisation the parameters are ``branches``, one ``nn.Linear(branch_features, 2n)``: its
+    rows ``0..n-1`` are the ``k`` branch (before the bounding sigmoid), rows ``n..2n-1`` the ``x0`` branch. With
+    it they are ``direction`` (``V^T``, ``(branch_features, 2n)``), ``norm`` (``g``, ``(1, 2n)``) and ``bias``
+    (``[c_k | c_0]``, ``(2n,)``).
 
-    Shape:
-        - x: ``(*, n)``; branch input: ``(*, branch_features)``; output: ``(*, n)`` in [-1, 1].
-
-    Attributes:
-        branches: without weight normalisation, one ``nn.Linear(branch_features, 2n)``: output rows
-            ``0..n-1`` are the ``k`` branch (before the bounding sigmoid), rows ``n..2n-1`` the ``x0`` branch.
-        direction, norm, bias: with weight normalisation, ``V^T`` ``(branch_features, 2n)``, ``g``
-            ``(1, 2n)`` and ``[c_k | c_0]`` ``(2n,)``.
+    :param num_actuators: ``n``, the size of the pre-action ``x`` and of the output
+    :param branch_features: Size of the branch input ``b``; ``None`` means ``n`` (branch from ``x``)
+    :param k_range: ``(k_min, k_max)``, the bounds of the slope, with ``0 < k_min < k_init < k_max``
+    :param k_init: The slope everywhere at initialisation
+    :param squash: ``"tanh"`` or ``"sigmoid"``
+    :param weight_norm: Weight-normalise both branches, ``W = g * V / ||V||`` per output row (the paper's
+        remedy for exploding gradients); at initialisation ``g = 0``
     """
 
     _k_min: th.Tensor
@@ -237,18 +233,13 @@ class ClassicTanh(nn.Module):
     It has exactly as many parameters as :class:`ParamTanh` branching from the pre-action, so that a
     comparison of the two is fair. Both layers are initialised as torch initialises ``nn.Linear``.
 
-    Args:
-        num_actuators: ``n``, the size of the pre-action ``x`` and of the output.
-        weight_norm: weight-normalise both layers per output row (to match a :class:`ParamTanh` with
-            ``weight_norm``).
+    Shapes: ``x`` is ``(*, n)``, the output ``(*, n)`` in [-1, 1]. Without weight normalisation the parameters
+    are ``hidden`` and ``output``, the two ``nn.Linear(n, n)`` layers ``W_1`` and ``W_2``. With it they are
+    ``direction`` (``V^T``, ``(2, n, n)``), ``norm`` (``g``, ``(2, 1, n)``) and ``bias`` (``c``, ``(2, n)``).
 
-    Shape:
-        - x: ``(*, n)``; output: ``(*, n)`` in [-1, 1].
-
-    Attributes:
-        hidden, output: without weight normalisation, the two ``nn.Linear(n, n)`` layers ``W_1`` and ``W_2``.
-        direction, norm, bias: with weight normalisation, ``V^T`` ``(2, n, n)``, ``g`` ``(2, 1, n)``,
-            ``c`` ``(2, n)``.
+    :param num_actuators: ``n``, the size of the pre-action ``x`` and of the output
+    :param weight_norm: Weight-normalise both layers per output row (to match a :class:`ParamTanh` with
+        ``weight_norm``)
     """
 
     #: Version of the parameter layout (see :attr:`ParamTanh._version`): 1 was one packed ``(2, n + 1, n)``
