@@ -14,6 +14,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+from sb3_paramact.experiments.common.records import WriteFailed
+
 if sys.platform == "win32":  # pragma: no cover - exercised on Windows only
     import msvcrt
 
@@ -63,25 +65,38 @@ class FileLock:
 
 
 def _acquire(path: Path, note: str, wait: bool) -> FileLock | None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        if not _lock(fd, wait):
+    """Take the lock, or raise :class:`WriteFailed` naming the folder, with no lock file of ours left behind."""
+    fd, held = -1, False
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            if not _lock(fd, wait):
+                os.close(fd)
+                return None
+            held = True
+            # The holder may have released (and deleted) the file between our open and our lock: then this
+            # lock is on a file nobody else will open, and we start again on the file now at ``path``.
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(fd)
-            return None
-        # The holder may have released (and deleted) the file between our open and our lock: then this
-        # lock is on a file nobody else will open, and we start again on the file now at ``path``.
-        try:
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if not same:
-            os.close(fd)
-            continue
+            fd, held = -1, False
         if note and sys.platform != "win32":
             os.ftruncate(fd, 0)
             os.pwrite(fd, note.encode("utf-8"), 0)
         return FileLock(path, fd)
+    except OSError as error:
+        if held:  # ours alone, so ours to remove: a half-written note must not outlive us
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
+        if fd >= 0:
+            os.close(fd)
+        reason = f"{error.strerror or error} (taking the lock {path.name})"
+        raise WriteFailed(error.errno or 0, reason, str(path.parent)) from error
 
 
 def try_lock(path: Path, note: str = "") -> FileLock | None:
@@ -89,6 +104,7 @@ def try_lock(path: Path, note: str = "") -> FileLock | None:
 
     :param path: The lock file
     :param note: Written into the file for others to read (:func:`holder`)
+    :raises WriteFailed: naming the lock's folder, if the file cannot be made or written (a full disk)
     """
     return _acquire(Path(path), note, wait=False)
 

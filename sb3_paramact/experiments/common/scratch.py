@@ -33,7 +33,11 @@ def scratch_folder() -> Iterator[Path]:
     """
     # Made under a hidden name and renamed once locked, so that a sweep never sees it unlocked.
     hidden = Path(tempfile.mkdtemp(prefix=f".{PREFIX}{os.getpid()}-"))
-    lock = try_lock(hidden / OWNER_FILE, owner_note())
+    try:
+        lock = try_lock(hidden / OWNER_FILE, owner_note())
+    except OSError:
+        shutil.rmtree(hidden, ignore_errors=True)  # a full disk: leave no folder for a sweep to find
+        raise
     path = hidden.with_name(hidden.name[1:])
     os.rename(hidden, path)
     if lock is not None:
