@@ -24,6 +24,7 @@ from sb3_paramact.experiments.common.options import (
 )
 from sb3_paramact.experiments.common.presets import Preset, take_budget
 from sb3_paramact.experiments.common.progress import summary_counts
+from sb3_paramact.experiments.common.records import check_folder_of, check_regular_file
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
@@ -92,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="where the report, its tables and figures go (default: --out); records and runs stay in --out",
     )
+    parser.add_argument(
+        "--allow-fewer",
+        action="store_true",
+        help="write the report even where it holds fewer runs than the one it replaces (without it, such a "
+        "report is refused and the runs it would leave out are named)",
+    )
     return parser
 
 
@@ -120,6 +127,8 @@ def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     """The preset with the command line's changes, and its runs; raises ValueError on bad input."""
     preset, overrides = take_budget(preset_from_args(args), dict(args.overrides), args.n_timesteps)
     variants = parse_variants(args.variants, list(VARIANTS)) if args.variants else DEFAULT_VARIANTS
+    for path in args.conf_files:
+        check_regular_file(path, "--conf-file")  # before anything opens it: a FIFO would block the read
     if args.conf_files:
         preset = preset.with_changes(conf_entries=read_conf_entries(args.conf_files, preset.envs, variants))
     return preset, build_grid(preset, variants, overrides)
@@ -144,7 +153,56 @@ def check_has_runs(out: Path, specs: list[RunSpec]) -> None:
 
 #: Options that change how a grid runs, not what it holds: the report's command line leaves them out, so that
 #: a rebuild (``--report-only``) writes the same report as the invocation that trained the grid.
-RUN_OPTIONS: dict[str, int] = {"--report-only": 0, "--workers": 1, "--backend": 1, "--ray-address": 1}
+RUN_OPTIONS: dict[str, int] = {
+    "--report-only": 0,
+    "--allow-fewer": 0,
+    "--workers": 1,
+    "--backend": 1,
+    "--ray-address": 1,
+}
+
+
+class Refused(ValueError):
+    """An invocation refused once the folder's records are read (e.g. a report of fewer runs than before)."""
+
+
+def check_not_fewer(report_dir: Path, specs: list[RunSpec], allow_fewer: bool) -> None:
+    """Refuse a report that would leave out runs that the report it replaces holds, unless ``allow_fewer``.
+
+    A run of the grid that is damaged or failed still counts: the report names it as missing.
+
+    :raises Refused: naming the folder, how many runs would go, one of them, and the options that keep them
+    """
+    from sb3_paramact.experiments.compare.report import reported_runs
+
+    before = reported_runs(report_dir)
+    gone = [run_id for run_id in before if run_id not in {spec.run_id for spec in specs}]
+    if not gone:
+        return
+    what = (
+        f"{report_dir / 'runs.jsonl'} holds {len(before)} runs; this report would leave out {len(gone)} of them "
+        f"(e.g. {gone[0]})"
+    )
+    if allow_fewer:
+        print(f"[compare] --allow-fewer: {what}; writing the smaller report", file=sys.stderr)
+        return
+    raise Refused(
+        f"{what}: give the options of the command in {report_dir / 'report.md'} (e.g. --until-decided or "
+        f"--seeds), or --allow-fewer to write the smaller report"
+    )
+
+
+def left_out_line(store: Any, specs: list[RunSpec]) -> str | None:
+    """A line saying how many finished runs of the folder the report leaves out and how to include them."""
+    asked = {spec.run_id for spec in specs}
+    left = [run_id for run_id in store.run_ids() if run_id not in asked and store.is_done(run_id)]
+    if not left:
+        return None
+    return (
+        f"[compare] the report leaves out {len(left)} finished runs of {store.root} (e.g. {left[0]}): "
+        f"--until-decided adds the declared claims' further seeds, and --seeds, --variants, --envs or --set "
+        f"select other runs"
+    )
 
 
 def grid_command(argv: list[str]) -> str:
@@ -220,7 +278,7 @@ def _until_decided(
     preset: Preset,
     specs: list[RunSpec],
     store: Any,
-    run: Callable[[list[RunSpec]], str] | None,
+    run: Callable[[list[RunSpec]], None] | None,
     failed: dict[str, str],
 ) -> tuple[list[RunSpec], str]:
     """Run rounds of the claims' seeds until each is decided or at its maximum (no rounds when ``run`` is
@@ -250,9 +308,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         preset, specs = grid_from_args(args)
+        out = args.out or Path("results") / f"compare-{args.preset}"
+        check_folder_of(out, "compare")
+        if args.report_dir:
+            check_folder_of(args.report_dir, "compare", "--report-dir")
         if args.report_only:
-            check_has_runs(args.out or Path("results") / f"compare-{args.preset}", specs)
-        out_dir = check_out_dir(args.out or Path("results") / f"compare-{args.preset}")
+            check_has_runs(out, specs)
+        out_dir = check_out_dir(out)
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
     except (ValueError, TypeError) as error:
         parser.error(str(error))
@@ -271,6 +333,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with interruptible():
             return _run(args, preset, specs, out_dir, report_dir, argv)
+    except Refused as error:
+        parser.error(str(error))
     except GRID_STOPS as error:
         line, code = stop_message("compare", error)
         print(line, file=sys.stderr)
@@ -296,8 +360,10 @@ def _run(
     invocation = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     store = open_store(out_dir)
     failed: dict[str, str] = {}
+    trained: dict[str, None] = {}  # every round's, in order
+    reused: dict[str, None] = {}
 
-    def run(todo: list[RunSpec]) -> str:
+    def run(todo: list[RunSpec]) -> None:
         stacked = preset.engine == "stacked"
         result = run_tasks(
             [CompareTask(spec, command, invocation) for spec in todo],
@@ -311,23 +377,41 @@ def _run(
             group=group_cells if stacked else None,  # type: ignore[arg-type]
         )
         failed.update(result.failed)
-        return summary_counts(result.finished, result.skipped, list(result.failed))
+        trained.update(dict.fromkeys(result.finished))
+        reused.update(dict.fromkeys(result.skipped))
 
-    counts = "" if args.report_only else run(specs)
+    if not args.report_only:
+        if not args.until_decided and not args.allow_fewer:  # the grid is known: refuse before training
+            check_not_fewer(report_dir, specs, args.allow_fewer)
+        run(specs)
+    counts = ""
     if args.until_decided:
         specs, rounds = _until_decided(args, preset, specs, store, None if args.report_only else run, failed)
-        counts += rounds
+        counts = rounds
     if args.report_only:
         damages = [store.verify(spec.run_id) for spec in specs]
         for damage in damages:
             if damage is not None:
                 what = f"not run yet (no {damage.path})" if damage.reason == "no record" else str(damage)
                 print(f"[compare] not in the report: {what}; rerun without --report-only to run it", file=sys.stderr)
+        if damages.count(None) == 0:
+            raise Refused(
+                f"--report-only: none of the {len(specs)} runs' records in --out {str(out_dir)!r} verifies (see "
+                f"above): nothing to report, the report there is kept; rerun without --report-only to redo them"
+            )
         counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
+    else:
+        # A run trained in one round and reused in a later one counts once, as trained.
+        again = [run_id for run_id in reused if run_id not in trained]
+        counts = summary_counts(list(trained), again, list(failed)) + counts
     header = _header(args, preset, grid_command(list(given)), specs)
     # Another process on the same folder may be writing its report: one set of files at a time.
     with holding(report_dir / ".report.lock"):
+        check_not_fewer(report_dir, specs, args.allow_fewer)
         report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
+    left_out = left_out_line(store, specs)
+    if left_out:
+        print(left_out, file=sys.stderr)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)

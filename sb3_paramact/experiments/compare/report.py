@@ -18,7 +18,7 @@ import numpy as np
 
 from sb3_paramact.common.plotting import png_bytes
 from sb3_paramact.experiments.common.compute import compute_log
-from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text
+from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text, read_regular
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
@@ -55,6 +55,40 @@ EPISODE_COLUMNS = (
     "caps_sm",
     "mean_abs_delta",
 )
+
+
+#: The figures a report draws per environment (``figures/<env>_<name>.png``).
+FIGURE_NAMES = ("training", "rewards", "actions", "activation")
+
+
+def reported_runs(report_dir: Path) -> list[str]:
+    """The run ids of the report in ``report_dir`` (its ``runs.jsonl``; none where there is no report)."""
+    try:
+        lines = read_regular(report_dir / "runs.jsonl").decode("utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return []
+    ids = []
+    for line in lines:
+        try:
+            run = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(run, dict) and isinstance(run.get("run_id"), str):
+            ids.append(run["run_id"])
+    return ids
+
+
+def remove_stale_figures(figures_dir: Path, written: set[str]) -> list[Path]:
+    """Remove the report figures in ``figures_dir`` that this report did not draw (of an env or variant it no
+    longer holds), so that no figure outlives the report it belongs to; other files are kept."""
+    stale = [
+        path
+        for path in sorted(figures_dir.glob("*_*.png"))
+        if path.stem.rsplit("_", 1)[1] in FIGURE_NAMES and path.name not in written
+    ]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
 
 
 def episode_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -320,10 +354,13 @@ def write_report(
     judge(summaries)
     atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
 
+    written = set()
     for env, by_variant in grouped.items():
         env_rows = [r for r in rows if r["env_id"] == env]
         for name, figure in env_figures(out_dir, env, by_variant, summaries[env], env_rows).items():
             atomic_write_bytes(report_dir / "figures" / f"{env}_{name}.png", png_bytes(figure))
+            written.add(f"{env}_{name}.png")
+    remove_stale_figures(report_dir / "figures", written)
 
     lines = ["# sb3-paramact comparison: parameterised vs classic tanh actor head", ""]
     lines += [f"- {key}: `{value}`" for key, value in header.items()]
