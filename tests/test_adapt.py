@@ -273,12 +273,14 @@ def test_the_best_models_of_a_compare_grid_are_adapted_seed_by_seed(compare_grid
     assert config["seeds"] == [0, 1] and config["variants"] == ["param", "classic"]
     assert "| param | full | " in result.stdout and "[" in result.stdout.split("| param | full | ")[1].split("\n")[0]
     for variant in ("param", "classic"):
-        paths = config["grid_models"][variant]
-        assert sorted(paths) == ["0", "1"] and paths["0"] != paths["1"]
-        for seed, path in paths.items():
-            assert f"__{variant}__seed{seed}__" in path and path.endswith("best_model.zip")
+        models = config["grid_models"][variant]
+        assert sorted(models) == ["0", "1"] and models["0"] != models["1"]
+        for seed, model in models.items():
+            path = model["file"]  # relative to --models-from, with the checksum its record vouches for
+            assert path.startswith(f"runs/Pendulum-v1__ddpg__{variant}__seed{seed}__")
+            assert path.endswith("best_model.zip")
             record = json.loads((tmp_path / "records" / f"{variant}__seed{seed}__head_only.json").read_text())
-            assert record["model_file"] == path
+            assert record["model_file"] == path and record["model_sha256"] == model["sha256"]
 
 
 def test_a_grid_model_is_measured_on_the_grid_s_test_episodes_not_its_selection_ones(
@@ -298,16 +300,16 @@ def test_a_grid_model_is_measured_on_the_grid_s_test_episodes_not_its_selection_
 
 
 def test_a_grid_moved_elsewhere_resumes_without_redoing_a_cell(compare_grid: Path, tmp_path: Path) -> None:
-    # A clone of the repository holds the same models at other paths: the cells are kept, the paths updated.
+    # A clone of the repository holds the same models at other paths: the cells and config.json are kept.
     argv = [*QUICK, "--seeds", "1", "--eval-episodes", "1", "--max-steps", "40", "--adapt-steps", "100",
             "--eval-every", "100", "--out", str(tmp_path / "out")]  # fmt: skip
     assert main([*argv, "--models-from", str(compare_grid)]) == 0
     records = {p.name: p.read_bytes() for p in (tmp_path / "out" / "records").glob("*.json")}
+    config = (tmp_path / "out" / "config.json").read_bytes()
     moved = shutil.copytree(compare_grid, tmp_path / "clone" / "grid")
     assert main([*argv, "--models-from", str(moved)]) == 0
     assert {p.name: p.read_bytes() for p in (tmp_path / "out" / "records").glob("*.json")} == records
-    config = json.loads((tmp_path / "out" / "config.json").read_text())
-    assert all(path.startswith(str(moved.resolve())) for path in config["grid_models"]["param"].values())
+    assert (tmp_path / "out" / "config.json").read_bytes() == config
     with pytest.raises(SystemExit):  # another response is still another configuration
         main([*argv[:3], "0.7", *argv[4:], "--models-from", str(moved)])
 

@@ -26,7 +26,7 @@ from sb3_paramact.common.wrappers import ActuatorResponseWrapper
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
-from sb3_paramact.experiments.common.records import Damage, RunStore, make_record, sha256
+from sb3_paramact.experiments.common.records import Damage, RunStore, close, make_record, sha256
 from sb3_paramact.experiments.common.scratch import scratch_folder
 from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts, trunk_state
 from sb3_paramact.zoo.building import build_callbacks, build_model, make_action_noise
@@ -42,9 +42,26 @@ RECORD_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
+def cell_consistency(record: dict[str, Any], root: Path) -> str | None:
+    """What in a cell's record disagrees: each evaluation's mean and std with its episodes' rewards."""
+    points = [("before", record.get("before")), ("after", record.get("after"))]
+    points += [(f"curve step {p.get('step')}", p) for p in record.get("curve") or [] if isinstance(p, dict)]
+    for name, point in points:
+        if point is None:
+            continue
+        try:
+            rewards = [float(value) for value in point["episodes"]]
+            agree = close(point["mean"], float(np.mean(rewards))) and close(point["std"], float(np.std(rewards)))
+        except (KeyError, TypeError, ValueError) as error:
+            return f"its {name} evaluation lacks a number ({type(error).__name__}: {error})"
+        if not agree:
+            return f"its {name} mean {point['mean']!r} or std {point['std']!r} is not that of its episodes' rewards"
+    return None
+
+
 def open_store(out_dir: Path) -> RunStore:
     """The finished pre-trainings and cells of an ``adapt`` folder."""
-    return RunStore(out_dir, RECORD_FIELDS)
+    return RunStore(out_dir, RECORD_FIELDS, {CELL: cell_consistency})
 
 
 def model_path(variant: str, seed: int) -> str:

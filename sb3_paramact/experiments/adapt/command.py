@@ -42,7 +42,7 @@ from sb3_paramact.experiments.adapt.cells import (
     open_store,
     set_aside_stale_cells,
 )
-from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, resolve_config
+from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, older_layout, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.backends import (
     GRID_STOPS,
@@ -54,7 +54,7 @@ from sb3_paramact.experiments.common.backends import (
 )
 from sb3_paramact.experiments.common.locks import holding
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir
-from sb3_paramact.experiments.common.records import atomic_write_text
+from sb3_paramact.experiments.common.records import atomic_write_text, check_folder_of, read_regular
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
@@ -132,7 +132,9 @@ def _int_at_least(name: str, minimum: int) -> Any:
 
 
 def _without_locations(config: dict[str, Any]) -> dict[str, Any]:
-    """``config`` with each given model's path blanked: a checkout or clone elsewhere holds the same models.
+    """``config`` with each given model's path blanked: a checkout or clone elsewhere holds the same models, and a
+    configuration of the older layout names ``--models-from``'s models by absolute path instead of by ``file`` and
+    ``sha256``.
 
     What a model file holds is checked per cell (its ``model_sha256``), not here.
     """
@@ -146,15 +148,19 @@ def _without_locations(config: dict[str, Any]) -> dict[str, Any]:
 def check_resumable(config: dict[str, Any], out: Path) -> None:
     """Write ``config.json``, or check that the folder holds the same configuration.
 
-    The models' paths may differ (the folder was cloned or moved); ``config.json`` then records the new ones.
+    The models' paths may differ (the folder was cloned or moved, or its ``config.json`` is of the older layout
+    that names ``--models-from``'s models by absolute path); ``config.json`` then records the new ones.
 
     :raises ValueError: if ``out`` holds results of a different configuration
     """
     path = out / "config.json"
     text = json.dumps(config, indent=1, sort_keys=True, default=str)  # a class in policy_kwargs: its name
     current = json.loads(text)
-    if path.is_file():
-        previous = json.loads(path.read_text(encoding="utf-8"))
+    if path.exists():
+        try:
+            previous = json.loads(read_regular(path).decode("utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path} cannot be read ({error}); use another --out") from None
         if previous == current:
             return
         old, new = _without_locations(previous), _without_locations(current)
@@ -163,11 +169,37 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
             raise ValueError(
                 f"{out} holds results of a different configuration (differs in {changed}); use another --out"
             )
+        if older_layout(previous):
+            print(
+                f"[adapt] {path} is of the older layout, which names --models-from's models by absolute path: "
+                f"rewritten naming them relative to --models-from with their checksums; its records are kept",
+                file=sys.stderr,
+            )
     atomic_write_text(path, text + "\n")
 
 
-def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str, ray_address: str | None) -> int:
-    """Pre-train (where needed), run every cell, then write the CSV, the table and the plot; the exit code."""
+def _model_name(config: dict[str, Any], variant: str, seed: int, source: Path) -> str:
+    """How a cell's record names its model: relative to ``--models-from`` or to ``--out``, or ``--model``'s path."""
+    entry = config.get("grid_models", {}).get(variant, {}).get(str(seed))
+    if isinstance(entry, dict):
+        return str(entry["file"])
+    if not config["models"].get(variant):
+        return model_path(variant, seed)
+    return str(source)
+
+
+def run_experiment(
+    config: dict[str, Any],
+    out: Path,
+    workers: int,
+    backend: str,
+    ray_address: str | None,
+    models_from: Path | None = None,
+) -> int:
+    """Pre-train (where needed), run every cell, then write the CSV, the table and the plot; the exit code.
+
+    :param models_from: The ``--models-from`` folder, in which ``config["grid_models"]`` names its models
+    """
     from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
 
     store = open_store(out)
@@ -176,18 +208,18 @@ def run_experiment(config: dict[str, Any], out: Path, workers: int, backend: str
         PretrainTask(config, variant, seed)
         for variant in config["variants"]
         for seed in config["seeds"]
-        if given_model(config, variant, seed) is None
+        if given_model(config, variant, seed, models_from) is None
     ]
     failed = run_tasks(pretrain, execute_pretrain, store, **common).failed
     cells = []
     for variant in config["variants"]:
         for seed in config["seeds"]:
-            given = given_model(config, variant, seed)
+            given = given_model(config, variant, seed, models_from)
             source = Path(given) if given else out / model_path(variant, seed)
             if not given and f"pretrain__{variant}__seed{seed}" in failed:
                 continue
             cells += [
-                CellTask(config, variant, seed, arm, source.read_bytes(), str(source))
+                CellTask(config, variant, seed, arm, source.read_bytes(), _model_name(config, variant, seed, source))
                 for arm in ("baseline", *FINE_TUNING_ARMS)
             ]
     set_aside_stale_cells(cells, store, sys.stderr)
@@ -219,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         return report_missing_extra(parser.prog, error)
     try:
         config = resolve_config(args)
+        check_folder_of(args.out or Path("results") / f"adapt-{args.preset}", "adapt")
         out = check_out_dir(args.out or Path("results") / f"adapt-{args.preset}")
         check_backend(args.backend, args.ray_address)
         check_resumable(config, out)
@@ -226,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     try:
         with interruptible():
-            return run_experiment(config, out, args.workers or os.cpu_count() or 1, args.backend, args.ray_address)
+            workers = args.workers or os.cpu_count() or 1
+            return run_experiment(config, out, workers, args.backend, args.ray_address, args.models_from)
     except GRID_STOPS as error:
         line, code = stop_message("adapt", error)
         print(line, file=sys.stderr)

@@ -15,7 +15,7 @@ from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actu
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
 from sb3_paramact.experiments.common.presets import Preset, take_budget
-from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND, open_compare_store
+from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND, check_folder_of, open_compare_store
 from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.building import check_buildable
@@ -96,16 +96,19 @@ def _given_models(paths: list[Path], algo: str, probe: gym.Env) -> dict[str, str
     return models
 
 
-def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[str, str]]:
-    """Variant -> seed -> best model of every finished ``compare`` run of ``algo`` on ``--env`` in ``directory``.
+def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[str, dict[str, str]]]:
+    """Variant -> seed -> best model of every finished ``compare`` run of ``algo`` on ``--env`` in ``directory``,
+    named by its path relative to ``directory`` (``file``) and its SHA-256 as the run's record vouches for it,
+    so that a configuration says the same on every machine and in every clone.
 
     :raises ValueError: if the folder holds no such run, or two runs of one variant and seed (two budgets)
     """
     option = f"--models-from {str(directory)!r}"
     if not (Path(directory) / "records").is_dir():
         raise ValueError(f"{option} is not a compare output folder (it has no records/)")
+    check_folder_of(Path(directory), "compare", "--models-from")
     env_id = probe.spec.id if probe.spec else str(probe)
-    found: dict[str, dict[str, str]] = {}
+    found: dict[str, dict[str, dict[str, str]]] = {}
     store = open_compare_store(Path(directory))
     for record in store.records():
         config = record["config"]
@@ -120,18 +123,20 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
             raise ValueError(f"{option}: {error}") from None
         if best is None:
             continue
-        path = str(best.resolve())
+        relative = best.relative_to(store.root).as_posix()
         if seed in found.get(variant, {}):
-            raise ValueError(f"{option} has two {variant!r} runs of seed {seed}: {found[variant][seed]} and {path}")
-        if _checked_variant(Path(path), algo, probe, option) != variant:
-            raise ValueError(f"{option}: {path} is not a {variant!r} model, as its record says")
-        found.setdefault(variant, {})[seed] = path
+            first = found[variant][seed]["file"]
+            raise ValueError(f"{option} has two {variant!r} runs of seed {seed}: {first} and {relative}")
+        if _checked_variant(best, algo, probe, option) != variant:
+            raise ValueError(f"{option}: {best} is not a {variant!r} model, as its record says")
+        digest = {**record["files"], **record.get("artifacts", {})}[relative]
+        found.setdefault(variant, {})[seed] = {"file": relative, "sha256": digest}
     if not found:
         raise ValueError(f"{option} has no finished {algo} runs on {env_id} of the variants {list(HEAD_VARIANTS)}")
     return found
 
 
-def _grid_seeds(grid: dict[str, dict[str, str]], variants: list[str], seeds: tuple[int, ...] | None) -> list[int]:
+def _grid_seeds(grid: dict[str, dict[str, Any]], variants: list[str], seeds: tuple[int, ...] | None) -> list[int]:
     """The seeds to adapt: those asked for (each must have a model of every variant), else all that have."""
     common = set.intersection(*(set(grid.get(v, {})) for v in variants))
     if seeds is None:
@@ -170,10 +175,23 @@ def _preset(args: argparse.Namespace) -> Preset:
     return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
-def given_model(config: dict[str, Any], variant: str, seed: int) -> str | None:
-    """The model file given for ``variant`` and ``seed`` (``--models-from``, else ``--model``); None: train one."""
-    grid = config.get("grid_models", {}).get(variant, {})
-    return grid.get(str(seed)) or config["models"].get(variant)
+def given_model(config: dict[str, Any], variant: str, seed: int, models_from: Path | None = None) -> str | None:
+    """The model file given for ``variant`` and ``seed`` (``--models-from``, else ``--model``); None: train one.
+
+    :param models_from: The ``--models-from`` folder, which ``config["grid_models"]`` names its models in
+        (a configuration of the older layout names them by absolute path instead)
+    """
+    entry = config.get("grid_models", {}).get(variant, {}).get(str(seed))
+    if isinstance(entry, dict):
+        if models_from is None:
+            raise ValueError("a configuration with --models-from's models needs its --models-from folder")
+        return str(Path(models_from) / entry["file"])
+    return entry or config["models"].get(variant)
+
+
+def older_layout(config: dict[str, Any]) -> bool:
+    """Whether ``config`` is of the older layout, which names ``--models-from``'s models by absolute path."""
+    return any(isinstance(entry, str) for seeds in config.get("grid_models", {}).values() for entry in seeds.values())
 
 
 def _refuse_pretraining_settings(args: argparse.Namespace, option: str) -> None:
