@@ -241,20 +241,19 @@ def test_compare_refuses_an_adapt_folder_as_out_or_report_dir(
     assert sorted(p.name for p in (tmp_path / "adapted" / "records").iterdir()) == ["param__seed0__head_only.json"]
 
 
-# 6. Nothing to report: the old report and its figures are kept.
+# 6. Nothing verifies: the report says so and keeps no figure of the runs it held.
 
 
-def test_report_only_with_no_run_verifying_is_refused_and_keeps_the_report(
+def test_report_only_with_no_run_verifying_leaves_no_stale_figure(
     folder: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    made = _report_files(folder)
+    assert len(list((folder / "figures").glob("*.png"))) == 4
     for path in (folder / "records").glob("*.json"):
         path.write_text(path.read_text()[:50])
-    with pytest.raises(SystemExit) as info:
-        compare([*GRID, "--out", str(folder), "--report-only"])
-    assert info.value.code == 2
-    assert "nothing to report" in capsys.readouterr().err.strip().splitlines()[-1]
-    assert _report_files(folder) == made
+    assert compare([*GRID, "--out", str(folder), "--report-only"]) == 0
+    assert "none of the 4 runs' records verifies: the report holds no run" in capsys.readouterr().err
+    assert "finished runs: 0 of 4; missing or failed: " in (folder / "report.md").read_text()
+    assert (folder / "runs.jsonl").read_text() == "" and list((folder / "figures").iterdir()) == []
 
 
 def test_a_report_of_fewer_variants_removes_the_figures_it_no_longer_draws(folder: Path) -> None:
@@ -358,11 +357,12 @@ def test_an_adapt_folder_of_the_older_layout_is_read_and_said_to_be_so(
     assert adapt(argv) == 0
     summary = (out / "summary.md").read_bytes()
     records = {p.name: p.read_bytes() for p in (out / "records").glob("*.json")}
-    # The older layout: the absolute path of each model on the machine that made the folder.
     config = json.loads((out / "config.json").read_text())
-    for seeds in _grid_models(config).values():
-        for seed, entry in seeds.items():
-            seeds[seed] = f"/elsewhere/{entry['file']}"
+    assert all(sorted(seeds) == ["0"] for seeds in _grid_models(config).values())  # only the models adapted
+    # The older layout: the absolute path on the machine that made the folder of every model the grid held.
+    for variant, seeds in _grid_models(config).items():
+        for run in sorted(grid.glob(f"runs/*__{variant}__seed*/best_model.zip")):
+            seeds[run.parent.name.split("__seed")[1].split("__")[0]] = f"/elsewhere/{run.relative_to(grid)}"
     (out / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
     capsys.readouterr()
     assert adapt(argv) == 0

@@ -132,16 +132,16 @@ def _int_at_least(name: str, minimum: int) -> Any:
 
 
 def _without_locations(config: dict[str, Any]) -> dict[str, Any]:
-    """``config`` with each given model's path blanked: a checkout or clone elsewhere holds the same models, and a
-    configuration of the older layout names ``--models-from``'s models by absolute path instead of by ``file`` and
-    ``sha256``.
+    """``config`` with each given model's path blanked and ``--models-from``'s models left out: a checkout or
+    clone elsewhere holds the same models, and a configuration of the older layout names them by absolute path
+    (and every seed the folder held then) instead of by ``file`` and ``sha256``.
 
-    What a model file holds is checked per cell (its ``model_sha256``), not here.
+    Which models are adapted follows from ``variants`` and ``seeds``, compared here; what a model file holds is
+    checked per cell (its ``model_sha256``).
     """
     blank = dict(config)
     blank["models"] = dict.fromkeys(config.get("models", {}), "")
-    if "grid_models" in config:
-        blank["grid_models"] = {v: dict.fromkeys(seeds, "") for v, seeds in config["grid_models"].items()}
+    blank["grid_models"] = "--models-from" if "grid_models" in config else None
     return blank
 
 

@@ -257,7 +257,8 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
         "variants": variants,
         "seeds": seeds,
         "models": models,
-        **({"grid_models": {v: grid[v] for v in variants}} if grid else {}),
+        # Only the models adapted: the folder may hold more seeds, and gain more later.
+        **({"grid_models": {v: {str(s): grid[v][str(s)] for s in seeds} for v in variants}} if grid else {}),
         "settings": settings,
         "response": response,
         "adapt_steps": preset.adapt_steps,

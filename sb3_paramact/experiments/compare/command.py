@@ -395,9 +395,10 @@ def _run(
                 what = f"not run yet (no {damage.path})" if damage.reason == "no record" else str(damage)
                 print(f"[compare] not in the report: {what}; rerun without --report-only to run it", file=sys.stderr)
         if damages.count(None) == 0:
-            raise Refused(
-                f"--report-only: none of the {len(specs)} runs' records in --out {str(out_dir)!r} verifies (see "
-                f"above): nothing to report, the report there is kept; rerun without --report-only to redo them"
+            print(
+                f"[compare] none of the {len(specs)} runs' records verifies: the report holds no run, and the "
+                f"figures of the runs it held are removed",
+                file=sys.stderr,
             )
         counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
     else:
