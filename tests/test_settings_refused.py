@@ -187,7 +187,7 @@ def test_bad_net_arch_is_one_line(
 ) -> None:
     argv = [*(SMALL if command is compare_main else ADAPT), "--set", f"policy_kwargs={{net_arch: {net_arch}}}"]
     line = refused(command, argv, tmp_path, capsys)
-    assert "net_arch must be a list of layer sizes (ints >= 1)" in line
+    assert "policy_kwargs net_arch must be a list of hidden layer sizes (ints >= 1)" in line
 
 
 def test_good_net_arch_forms_are_accepted() -> None:

@@ -21,6 +21,7 @@ from torch import nn
 
 from sb3_paramact.algorithms import algorithm_classes
 from sb3_paramact.caps import check_caps_arguments
+from sb3_paramact.heads.policy import check_net_arch
 
 #: Algorithm name -> class (an ``OffPolicyAlgorithm``) of the algorithms with a YAML file in ``hyperparams/``;
 #: ``tqc`` and ``crossq`` (sb3-contrib's) only with sb3-contrib. From the one table,
@@ -416,19 +417,11 @@ def _accepted_kwargs(policy_class: type) -> set[str] | None:
 
 
 def _check_net_arch(value: Any) -> None:
-    """SB3's off-policy ``net_arch``: None, a list of layer sizes, or ``{pi: [...], qf: [...]}``."""
-
-    def sizes(layers: Any) -> bool:
-        return isinstance(layers, (list, tuple)) and all(_is_int(size) and size >= 1 for size in layers)
-
-    if value is None or sizes(value):
-        return
-    if isinstance(value, dict) and set(value) == {"pi", "qf"} and all(sizes(v) for v in value.values()):
-        return
-    raise ValueError(
-        "policy_kwargs net_arch must be a list of layer sizes (ints >= 1) such as [64, 64], or a mapping "
-        f"{{pi: [sizes], qf: [sizes]}} for the actor and the critic, got {value!r}"
-    )
+    """SB3's off-policy ``net_arch``, checked as the head policies check it (``heads.policy.check_net_arch``)."""
+    try:
+        check_net_arch(value)
+    except ValueError as error:
+        raise ValueError(f"policy_kwargs {error}") from None
 
 
 def _check_policy_kwargs(algo: str, policy: Any, policy_kwargs: Any) -> dict[str, Any]:
