@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "sb3_paramact"
 #: Lowest first; a part may import the parts before it. ``tqc`` and ``caps`` build on ``sac`` and ``td3``, ``crossq``
-#: on ``heads``, ``stacked`` (many seeds in one process) on ``td3``; ``algorithms`` names the families' policies by
-#: string, imported when asked for.
+#: on ``heads``, ``stacked`` (many seeds in one process) on ``td3``; ``algorithms``, the one table, on the families
+#: and ``caps`` (sb3-contrib's by a ``module:Name`` string, which counts as an import here).
 ORDER: tuple[str, ...] = (
-    "_moved", "heads", "td3", "sac", "tqc", "crossq", "algorithms", "common", "caps", "zoo", "export", "stacked",
+    "_moved", "heads", "td3", "sac", "tqc", "crossq", "common", "caps", "algorithms", "zoo", "export", "stacked",
     "experiments",
     "cli",
 )  # fmt: skip
+#: A string naming one of the package's modules (``"sb3_paramact.caps.tqc"``, ``"sb3_paramact.tqc.policies:X"``),
+#: as ``importlib.import_module`` or a lazy table takes it.
+_MODULE_STRING = re.compile(r"^sb3_paramact((?:\.[A-Za-z_]\w*)+)(?::\w+)?$")
+#: ``_moved`` maps the 0.1.0/0.2.0 module paths to today's by string, for old files: it imports them only when an
+#: old path is imported.
+STRINGS_NOT_IMPORTS = {"_moved"}
 #: Parts that import the package root: it registers the policy names, which loading a file needs.
 IMPORT_THE_ROOT = {"export", "cli"}
 
@@ -27,12 +34,17 @@ def _part(path: Path) -> str:
 
 def _imports(path: Path) -> set[str]:
     found: set[str] = set()
+    read_strings = not path.is_relative_to(PACKAGE) or _part(path) not in STRINGS_NOT_IMPORTS
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         names = []
         if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "sb3_paramact":
             names = [node.module]
         elif isinstance(node, ast.Import):
             names = [alias.name for alias in node.names if alias.name.split(".")[0] == "sb3_paramact"]
+        elif read_strings and isinstance(node, ast.Constant) and isinstance(node.value, str):
+            match = _MODULE_STRING.match(node.value)
+            if match and match.group(1).split(".")[1] in ORDER:
+                names = [node.value.split(":")[0]]
         for name in names:
             dotted = name.split(".")
             found.add(dotted[1] if len(dotted) > 1 else "__init__")
@@ -48,6 +60,12 @@ def test_a_module_imports_only_the_parts_below_its_own(path: Path) -> None:
     below = set(ORDER[: ORDER.index(part) + 1])
     allowed = below | ({"__init__"} if part in IMPORT_THE_ROOT else set())
     assert _imports(path) <= allowed, f"{part} may import {sorted(allowed)}"
+
+
+def test_a_string_naming_a_module_counts_as_an_import(tmp_path: Path) -> None:
+    module = tmp_path / "m.py"
+    module.write_text('TABLE = {"x": "sb3_paramact.caps.tqc:CAPSTQC", "y": "sb3_paramact.experiments.stats"}\n')
+    assert _imports(module) == {"caps", "experiments"}
 
 
 def test_every_part_of_the_package_has_a_place_in_the_order() -> None:

@@ -427,7 +427,7 @@ def test_optimize_runs_from_the_installed_wheel(tmp_path: Path) -> None:
             {"a.yml": "ParamTanhPolicy", "b.yml": "ParamTanhPolicy"},
             "both give the ParamTanhPolicy entry of Pendulum-v1",
         ),
-        ({"missing.yml": None}, "cannot be read as rl-zoo3 YAML"),
+        ({"missing.yml": None}, "cannot be read: No such file or directory"),
     ],
 )
 def test_compare_refuses_a_conf_file_it_cannot_use(

@@ -7,8 +7,6 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from sb3_paramact.algorithms import ALGORITHMS
-
 EXTRA_OF_MODULE: dict[str, str] = {
     "rliable": "experiments",
     "arch": "experiments",
@@ -45,23 +43,6 @@ def extra_error(error: ModuleNotFoundError, purpose: str) -> MissingExtraError |
     missing = (error.name or "").split(".")[0]
     extra = EXTRA_OF_MODULE.get(missing)
     return MissingExtraError(missing_extra_message(purpose, missing, extra), name=error.name) if extra else None
-
-
-def algorithm_extra_error(name: str) -> MissingExtraError | None:
-    """The :class:`MissingExtraError` for an algorithm of :data:`~sb3_paramact.algorithms.ALGORITHMS` whose extra is
-    not installed (``tqc`` without sb3-contrib); None for any other name.
-
-    :param name: An algorithm name, e.g. the value of ``--algo``
-    """
-    algorithm = ALGORITHMS.get(name)
-    if algorithm is None or algorithm.extra is None:
-        return None
-    try:
-        algorithm.load()
-    except ModuleNotFoundError as error:
-        missing = (error.name or "").split(".")[0]
-        return MissingExtraError(missing_extra_message(name, missing, algorithm.extra), name=error.name)
-    return None
 
 
 def report_missing_extra(prog: str, error: MissingExtraError) -> int:

@@ -19,7 +19,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
-from sb3_paramact.algorithms import algorithm_classes
+from sb3_paramact.algorithms import ALGORITHMS, PACKAGED_ALGORITHMS, algorithm_classes, caps_algorithm_of
 from sb3_paramact.caps import check_caps_arguments
 from sb3_paramact.heads.policy import check_net_arch
 
@@ -27,13 +27,13 @@ from sb3_paramact.heads.policy import check_net_arch
 #: ``tqc`` and ``crossq`` (sb3-contrib's) only with sb3-contrib. From the one table,
 #: :data:`sb3_paramact.algorithms.ALGORITHMS`.
 #: Typed ``Any`` because callers use the members of each family (TD3's ``actor_target``, SAC's ``ent_coef``).
-ALGO_CLASSES: dict[str, type[Any]] = algorithm_classes(("ddpg", "td3", "sac", "tqc", "crossq", "caps_ddpg", "caps_td3"))
+ALGO_CLASSES: dict[str, type[Any]] = algorithm_classes(PACKAGED_ALGORITHMS)
 
 
 KNOWN_ALGOS: tuple[str, ...] = tuple(ALGO_CLASSES)
 
 
-CAPS_ALGO_OF: dict[str, str] = {"ddpg": "caps_ddpg", "td3": "caps_td3"}
+CAPS_ALGO_OF: dict[str, str] = caps_algorithm_of()
 
 
 """The registry name of each base algorithm's CAPS version (same entries plus the ``caps_*`` keys)."""
@@ -129,7 +129,7 @@ def _check_keys(algo: str, keys: list[str], what: str) -> None:
             raise ValueError(f"{what} {key!r} is not a setting of {algo}: {_NOT_SETTINGS[key]}")
     unknown = sorted(key for key in keys if key not in allowed)
     if unknown:
-        caps_keys = not algo.startswith("caps_") and any(key.startswith("caps_") for key in unknown)
+        caps_keys = not ALGORITHMS[algo].caps and any(key.startswith("caps_") for key in unknown)
         hint = f" (CAPS settings need algo 'caps_{algo}')" if caps_keys else ""
         raise ValueError(f"unknown {what}(s) {unknown} for {algo}{hint}; allowed: {sorted(allowed)}")
 

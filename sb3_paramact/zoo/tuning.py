@@ -31,7 +31,7 @@ import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from sb3_paramact.algorithms import ALGORITHMS
+from sb3_paramact.algorithms import ALGORITHMS, base_algorithm
 from sb3_paramact.heads.options import BRANCH_FROM, DEFAULT_K_RANGE, HEAD_VARIANTS, K_MIN_LIMIT, HeadOptions
 from sb3_paramact.zoo.settings import parse_policy_kwargs
 
@@ -60,11 +60,6 @@ CROSSQ_NET_ARCH: dict[str, dict[str, list[int]]] = {
 
 _TABLES = "rl_zoo3.hyperparams_opt"
 _MARK = "sb3_paramact_head_space"  # set on this module's samplers and converters, so that installing twice is a no-op
-
-
-def base_algorithm(algo: str) -> str:
-    """The algorithm whose search space ``algo`` takes: ``td3`` for ``caps_td3``, else ``algo`` itself."""
-    return algo[len("caps_") :] if algo.startswith("caps_") else algo
 
 
 def head_variant(algo: str, policy: Any) -> str | None:

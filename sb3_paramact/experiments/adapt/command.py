@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_paramact.algorithms import BASE_ALGORITHMS
 from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.adapt.cells import (
@@ -60,7 +61,7 @@ from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 #: The algorithms ``adapt`` fine-tunes (CAPS forms are trained by ``compare``).
-BASE_ALGOS: tuple[str, ...] = tuple(algo for algo in KNOWN_ALGOS if not algo.startswith("caps_"))
+BASE_ALGOS: tuple[str, ...] = tuple(algo for algo in KNOWN_ALGOS if algo in BASE_ALGORITHMS)
 
 DEFAULT_PRESET = "default"
 

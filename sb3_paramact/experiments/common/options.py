@@ -10,7 +10,7 @@ from typing import Any
 
 import yaml
 
-from sb3_paramact.common.extras import algorithm_extra_error
+from sb3_paramact.algorithms import algorithm_extra_error
 from sb3_paramact.experiments.common.backends import BACKENDS
 
 

@@ -11,6 +11,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any
 
+from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.registry import compose_settings
 from sb3_paramact.zoo.settings import CAPS_ALGO_OF, Settings, validate_settings
@@ -41,7 +42,7 @@ class Variant:
 
         :raises ValueError: for a CAPS variant of an algorithm that has no CAPS form
         """
-        if not self.caps or algo.startswith("caps_"):
+        if not self.caps or (ALGORITHMS.get(algo, None) is not None and ALGORITHMS[algo].caps):
             return algo
         if algo not in CAPS_ALGO_OF:
             raise ValueError(f"CAPS variants need --algo among {sorted(CAPS_ALGO_OF)}, got {algo!r}")
