@@ -203,6 +203,7 @@ def test_reading_stops_at_the_limit_whatever_the_headers_declare(
     )
 
 
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the peak RSS from /proc (Linux)")
 def test_peak_memory_stays_low_on_zip_bombs(saved: dict[str, Path], tmp_path: Path) -> None:
     """In a fresh process, refusing a 1 GiB ``policy.pth`` and a 1 GiB ``data`` keeps the peak RSS under 1 GB."""
     contents = members_of(saved["TD3"])
@@ -211,7 +212,7 @@ def test_peak_memory_stays_low_on_zip_bombs(saved: dict[str, Path], tmp_path: Pa
         rest = {name: content for name, content in contents.items() if name != member}
         bombs.append(str(write_zip(tmp_path / f"bomb_{member}.zip", rest, {member: GIB})))
     script = (
-        "import resource, sys\n"
+        "import sys\n"
         "from stable_baselines3 import TD3\n"
         "import sb3_paramact\n"
         "from sb3_paramact.common.safe_load import safe_load\n"
@@ -221,7 +222,8 @@ def test_peak_memory_stays_low_on_zip_bombs(saved: dict[str, Path], tmp_path: Pa
         "        print('loaded')\n"
         "    except ValueError:\n"
         "        print('refused')\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)\n"
+        # VmHWM, not ru_maxrss: ru_maxrss survives exec, so it counts the pytest process this one was forked from.
+        "print(next(int(line.split()[1]) * 1024 for line in open('/proc/self/status') if line.startswith('VmHWM:')))\n"
     )
     run = subprocess.run([sys.executable, "-c", script, *bombs], capture_output=True, text=True, timeout=300)
     *verdicts, peak = run.stdout.split()
