@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from sb3_paramact.experiments.common.records import RunStore, atomic_write_text, make_record, sha256
+from sb3_paramact.common.atomic import atomic_write_text
+from sb3_paramact.experiments.common.records import RunStore, make_record, sha256
 
 REQUIRED = {"demo": ("score",)}
 

@@ -18,14 +18,13 @@ from typing import Any
 
 import pytest
 
+from sb3_paramact.common.atomic import WriteFailed, atomic_write_text
 from sb3_paramact.experiments.adapt.cells import CELL
 from sb3_paramact.experiments.adapt.cells import open_store as open_adapt_store
 from sb3_paramact.experiments.common import locks
 from sb3_paramact.experiments.common.records import (
     RunStore,
-    WriteFailed,
     _canonical,
-    atomic_write_text,
     make_record,
     open_compare_store,
     sha256,

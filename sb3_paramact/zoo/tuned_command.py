@@ -22,7 +22,6 @@ import re
 import sqlite3
 import stat
 import sys
-import tempfile
 import urllib.parse
 from collections.abc import Callable
 from pathlib import Path
@@ -32,6 +31,7 @@ import yaml
 
 from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.common.arguments import CommandParser
+from sb3_paramact.common.atomic import atomic_write_text
 from sb3_paramact.common.extras import MissingExtraError, import_extra, report_missing_extra
 from sb3_paramact.zoo.registry import conf_entry, read_conf_file
 from sb3_paramact.zoo.settings import KNOWN_ALGOS, parse_policy_kwargs, validate_settings
@@ -353,29 +353,6 @@ def _yaml_policy_kwargs(policy_kwargs: Any) -> Any:
     return _source(policy_kwargs) if _has_class(policy_kwargs) else _plain(policy_kwargs)
 
 
-def write_replacing(path: Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` through a temporary file beside it, synced, then renamed over ``path``.
-
-    A failed write (a full disk) removes the temporary file and leaves a file already at ``path`` as it was.
-
-    :raises OSError: if the file cannot be written
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as file:
-            file.write(text)
-            file.flush()
-            os.fsync(file.fileno())
-        mask = os.umask(0o022)  # read by setting it; set straight back
-        os.umask(mask)
-        os.chmod(name, 0o666 & ~mask)  # as open() would make it, not mkstemp's 0o600
-        os.replace(name, path)
-    except BaseException:
-        Path(name).unlink(missing_ok=True)
-        raise
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run ``sb3-paramact tuned``; returns the process exit code.
 
@@ -412,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text, end="")
         return 0
     try:
-        write_replacing(args.out, text)
+        atomic_write_text(args.out, text)
     except OSError as error:
         kept = "; the existing file is kept" if args.out.is_file() else ""
         parser.error(f"--out {str(args.out)!r} cannot be written: {error.strerror or error}{kept}")

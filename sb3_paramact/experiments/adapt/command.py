@@ -33,6 +33,7 @@ from typing import Any
 
 from sb3_paramact.algorithms import BASE_ALGORITHMS
 from sb3_paramact.common.arguments import CommandParser
+from sb3_paramact.common.atomic import atomic_write_text
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.adapt.cells import (
     FINE_TUNING_ARMS,
@@ -56,7 +57,7 @@ from sb3_paramact.experiments.common.backends import (
 )
 from sb3_paramact.experiments.common.locks import holding
 from sb3_paramact.experiments.common.options import add_shared_options, check_out_dir
-from sb3_paramact.experiments.common.records import atomic_write_text, check_folder_of, read_regular
+from sb3_paramact.experiments.common.records import check_folder_of, read_regular
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
 

@@ -11,9 +11,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 
+from sb3_paramact.common.atomic import atomic_write_bytes, atomic_write_text
 from sb3_paramact.common.plotting import png_bytes
 from sb3_paramact.experiments.adapt.cells import ARMS
-from sb3_paramact.experiments.common.records import RunStore, atomic_write_bytes, atomic_write_text
+from sb3_paramact.experiments.common.records import RunStore
 from sb3_paramact.experiments.stats import MeanStd, t_interval
 from sb3_paramact.heads.options import HEAD_VARIANTS
 

@@ -26,12 +26,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+from sb3_paramact.common.atomic import WriteFailed, atomic_write_text
 from sb3_paramact.experiments.common import scratch
 from sb3_paramact.experiments.common.claiming import Schedule
 from sb3_paramact.experiments.common.execution import Execute, RunOutput, safe_execute
 from sb3_paramact.experiments.common.pool import run_pool
 from sb3_paramact.experiments.common.progress import Progress
-from sb3_paramact.experiments.common.records import RunStore, WriteFailed, atomic_write_text
+from sb3_paramact.experiments.common.records import RunStore
 
 BACKENDS: tuple[str, ...] = ("local", "ray")
 #: Seconds between two refreshes of the progress display while runs are going.

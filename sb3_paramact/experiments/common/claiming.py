@@ -13,9 +13,10 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from sb3_paramact.common.atomic import WriteFailed
 from sb3_paramact.experiments.common.locks import FileLock, holder, owner_note, try_lock
 from sb3_paramact.experiments.common.progress import Progress
-from sb3_paramact.experiments.common.records import RunStore, WriteFailed
+from sb3_paramact.experiments.common.records import RunStore
 
 
 class Schedule:

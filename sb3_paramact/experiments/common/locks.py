@@ -14,7 +14,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from sb3_paramact.experiments.common.records import WriteFailed
+from sb3_paramact.common.atomic import WriteFailed
 
 if sys.platform == "win32":  # pragma: no cover - exercised on Windows only
     import msvcrt

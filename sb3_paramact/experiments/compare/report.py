@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from sb3_paramact.common.atomic import atomic_write_bytes, atomic_write_text
 from sb3_paramact.common.plotting import png_bytes
 from sb3_paramact.experiments.common.compute import compute_log
-from sb3_paramact.experiments.common.records import atomic_write_bytes, atomic_write_text, read_regular
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
+from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
 from sb3_paramact.experiments.compare.spec import RunSpec
