@@ -56,8 +56,6 @@ PRIVATE_NAMES: dict[str, tuple[str, str]] = {
     "_store_transition": (_OFF_POLICY, "the stacked collection's replay writes"),
     "_wrap_env": (_BASE, "a VecEnv as SB3's algorithms build it"),
     "_truncate": ("stable_baselines3.common.logger.HumanOutputFormat", "keys as SB3's stdout shows them"),
-    "_actions": ("stable_baselines3.common.vec_env.vec_check_nan.VecCheckNan", "FiniteCheck keeps its state as SB3's"),
-    "_observations": ("stable_baselines3.common.vec_env.vec_check_nan.VecCheckNan", "FiniteCheck keeps its state"),
     "_hyperparams": ("rl_zoo3.exp_manager.ExperimentManager", "the tuner reads the run's preprocessed settings"),
 }
 

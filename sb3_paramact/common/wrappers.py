@@ -348,19 +348,16 @@ class FiniteCheck(VecCheckNan):
     def step_async(self, actions: np.ndarray) -> None:
         self.steps += 1
         self._refuse("from the model", actions=actions)
-        self._actions = actions
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         observations, rewards, dones, infos = self.venv.step_wait()
         self._refuse("from the environment", observations=observations, rewards=rewards)
-        self._observations = observations
         return observations, rewards, dones, infos
 
     def reset(self) -> VecEnvObs:
         observations = self.venv.reset()
         self._refuse("from the environment's reset", observations=observations)
-        self._observations = observations
         return observations
 
 
