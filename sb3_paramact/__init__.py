@@ -18,6 +18,10 @@ command.
 import sys
 from typing import Any
 
+# First: in the command's process, Ctrl-C while the rest imports gives one line, not a traceback.
+from sb3_paramact import _starting  # noqa: F401
+
+# isort: split
 from sb3_paramact import _moved
 from sb3_paramact.algorithms import register_policies
 from sb3_paramact.caps import CAPSDDPG, CAPSSAC, CAPSTD3

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
+from sb3_paramact import _starting
 from sb3_paramact.common.arguments import usage_error
 from sb3_paramact.common.extras import extra_error, report_missing_extra
 
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = f"sb3-paramact {args[0]}"
     try:
         module = importlib.import_module(COMMANDS[args[0]][0])
+        _starting.release()  # started: from here on each command handles Ctrl-C itself
         return int(module.main(args[1:]) or 0)
     except ModuleNotFoundError as error:
         missing = extra_error(error, "this command")

@@ -13,8 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "sb3_paramact"
 #: on ``heads``, ``stacked`` (many seeds in one process) on ``td3``; ``algorithms``, the one table, on the families
 #: and ``caps`` (sb3-contrib's by a ``module:Name`` string, which counts as an import here).
 ORDER: tuple[str, ...] = (
-    "_moved", "heads", "td3", "sac", "tqc", "crossq", "common", "caps", "algorithms", "zoo", "export", "stacked",
-    "experiments",
+    "_starting", "_moved", "heads", "td3", "sac", "tqc", "crossq", "common", "caps", "algorithms", "zoo", "export",
+    "stacked", "experiments",
     "cli",
 )  # fmt: skip
 #: A string naming one of the package's modules (``"sb3_paramact.caps.tqc"``, ``"sb3_paramact.tqc.policies:X"``),
@@ -72,7 +72,8 @@ def test_every_part_of_the_package_has_a_place_in_the_order() -> None:
     parts = {_part(p) for p in PACKAGE.rglob("*.py")} - {"__init__", "__main__"}
     assert parts == set(ORDER)
     flat = sorted(p.name for p in PACKAGE.glob("*.py"))
-    assert flat == ["__init__.py", "__main__.py", "_moved.py", "algorithms.py", "cli.py"]  # the rest is by concern
+    # The rest is by concern.
+    assert flat == ["__init__.py", "__main__.py", "_moved.py", "_starting.py", "algorithms.py", "cli.py"]
 
 
 def _module_name(path: Path) -> str:

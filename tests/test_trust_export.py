@@ -217,6 +217,52 @@ def test_stop_signal_prints_one_line_and_leaves_no_file(moment: str, stop: signa
     assert stdout == "" and [p.name for p in out.parent.iterdir()] == ["a.onnx"] and out.read_bytes() == b"older"
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("launch", ["module", "script"])
+def test_stop_while_importing_prints_one_line(launch: str, tmp_path: Path) -> None:
+    """Ctrl-C while the command still imports torch and SB3 (before any code of ``export`` runs): exit 130 and one
+    line, no traceback, for ``python -m sb3_paramact`` and for the console script alike."""
+    tiny_model(tmp_path / "m.zip")
+    argv = export_command(tmp_path / "m.zip", "--format", "onnx", "--out", tmp_path / "a.onnx")
+    if launch == "script":
+        script = Path(sys.executable).with_name("sb3-paramact")
+        if not script.is_file():
+            pytest.skip("the console script is not installed beside this Python")
+        argv = [str(script), *argv[3:]]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        _wait_for(process, _maps_hold(process.pid, "libtorch_cpu"), "torch's import")
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 128 + signal.SIGINT, stderr
+    assert stderr == "sb3-paramact: interrupted while starting; nothing was done\n" and stdout == ""
+    assert not (tmp_path / "a.onnx").exists()
+
+
+def test_importing_the_package_leaves_ctrl_c_alone() -> None:
+    """A script that imports the package keeps Python's own Ctrl-C (a ``KeyboardInterrupt``)."""
+    code = "import signal, sb3_paramact; print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.stdout.strip() == "True", result.stderr
+
+
+def test_the_command_gives_ctrl_c_back_once_started() -> None:
+    """Once the command's module is imported, Ctrl-C is Python's again (each command handles it)."""
+    from sb3_paramact import _starting, cli
+
+    old = signal.signal(signal.SIGINT, _starting._exit_interrupted)
+    try:
+        assert cli.main(["hyperparams", "--help"]) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    except SystemExit as stop:  # argparse's --help
+        assert stop.code == 0 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def test_channels_last_without_images_is_refused(tmp_path: Path) -> None:
     """``--channels-last`` on a vector-observation model would do nothing: one line naming it, exit 2."""
     model = tiny_model(tmp_path / "m.zip")
