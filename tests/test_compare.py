@@ -143,7 +143,7 @@ def test_tiny_grid_end_to_end_with_interruption(tmp_path: Path) -> None:
 def test_failing_run_does_not_stop_the_others(tmp_path: Path) -> None:
     args = build_parser().parse_args([*TINY, "--seeds", "1", "--variants", "param"])
     _, (good,) = grid_from_args(args)
-    bad = RunSpec(**{**good.to_dict(), "settings": {**good.settings, "env_kwargs": {"no_such_option": 1}}})
+    bad = RunSpec.from_dict({**good.to_dict(), "settings": {**good.settings, "env_kwargs": {"no_such_option": 1}}})
     result = run_grid([bad, good], tmp_path, workers=1, stream=io.StringIO())
     assert result.finished == [good.run_id]
     assert set(result.failed) == {bad.run_id} and "no_such_option" in result.failed[bad.run_id]
@@ -481,13 +481,13 @@ def test_runs_made_before_the_training_regime_option_keep_their_ids() -> None:
     args = build_parser().parse_args(["--preset", "quick", "--seeds", "0,", "--variants", "param"])
     _, [spec] = grid_from_args(args)
     assert "train_episode_steps" not in spec.to_dict()
-    cut = RunSpec(**{**spec.to_dict(), "train_episode_steps": 200})
+    cut = RunSpec.from_dict({**spec.to_dict(), "train_episode_steps": 200})
     assert cut.to_dict()["train_episode_steps"] == 200 and cut.run_id != spec.run_id
     committed = Path(__file__).resolve().parents[1] / "results" / "paper-lite" / "records"
     if committed.is_dir():  # every committed record's config still hashes to its own run id
         for path in sorted(committed.glob("*.json"))[:4]:
             record = json.loads(path.read_text())
-            assert RunSpec(**record["config"]).run_id == record["run_id"]
+            assert RunSpec.from_dict(record["config"]).run_id == record["run_id"]
 
 
 def test_the_stacked_engine_trains_a_cell_s_seeds_together_into_ordinary_runs(tmp_path: Path) -> None:

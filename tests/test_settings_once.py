@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-import sb3_paramact.experiments.common.variants
+import sb3_paramact.experiments.common.run_settings
 import sb3_paramact.zoo.registry
 import sb3_paramact.zoo.settings
 from sb3_paramact.experiments.common.progress import StepReporter
@@ -28,7 +28,7 @@ def _count_validations(monkeypatch: pytest.MonkeyPatch) -> list[str]:
         calls.append(algo)
         return original(algo, settings)
 
-    for module in (sb3_paramact.zoo.settings, sb3_paramact.zoo.registry, sb3_paramact.experiments.common.variants):
+    for module in (sb3_paramact.zoo.settings, sb3_paramact.zoo.registry, sb3_paramact.experiments.common.run_settings):
         monkeypatch.setattr(module, "validate_settings", counting)
     return calls
 

@@ -13,6 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_paramact.common.smoothness import MIN_STEPS, caps_smoothness, mean_abs_delta
 from sb3_paramact.experiments.adapt import command as adapt_command
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.cells import PretrainTask, execute_pretrain
 from sb3_paramact.experiments.adapt.command import build_parser as adapt_parser
 from sb3_paramact.experiments.adapt.command import main as adapt_main
@@ -36,7 +37,7 @@ def compare_grid(*options: str) -> list[RunSpec]:
     return grid_from_args(build_parser().parse_args([*SMALL, *options]))[1]
 
 
-def adapt_config(*options: str) -> dict[str, Any]:
+def adapt_config(*options: str) -> AdaptConfig:
     return resolve_config(adapt_parser().parse_args([*ADAPT, *options]))
 
 
@@ -82,7 +83,7 @@ def test_set_n_timesteps_is_the_budget_as_in_rl_zoo3() -> None:
     }
     assert {spec.n_timesteps for spec in compare_grid("--set", "n_timesteps=5e2", "--n-timesteps", "500")} == {500}
     config = adapt_config("--set", "n_timesteps=400")
-    assert {settings["n_timesteps"] for settings in config["settings"].values()} == {400}
+    assert {settings["n_timesteps"] for settings in config.settings.values()} == {400}
 
 
 @pytest.mark.parametrize("value", ["0", "-5", "abc", "2.5"])
@@ -137,7 +138,7 @@ def test_wrapping_settings_the_runs_do_not_apply_are_refused(
 def test_wrapping_settings_that_are_off_are_accepted() -> None:
     specs = compare_grid("--set", "n_envs=1", "--set", "normalize=false", "--set", "frame_stack=null")
     assert specs[0].settings["normalize"] is False
-    assert adapt_config("--set", "n_envs=2")["settings"]["param"]["n_envs"] == 2
+    assert adapt_config("--set", "n_envs=2").settings["param"]["n_envs"] == 2
 
 
 def test_a_registry_entry_with_a_wrapper_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -156,10 +157,10 @@ def test_a_registry_entry_with_a_wrapper_is_refused(monkeypatch: pytest.MonkeyPa
 def test_adapt_applies_the_callback_setting_in_pre_training() -> None:
     config = adapt_config("--set", f"callback={__name__}.CountingCallback", "--variants", "param")
     CountingCallback.steps = 0
-    task = PretrainTask(config, "param", config["seeds"][0])
+    task = PretrainTask(config, "param", config.seeds[0])
     output = execute_pretrain(task, StepReporter(None, task.run_id))
     assert output.record is not None
-    assert CountingCallback.steps == config["settings"]["param"]["n_timesteps"]
+    assert CountingCallback.steps == config.settings["param"]["n_timesteps"]
 
 
 def test_repeated_envs_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -281,4 +282,4 @@ def test_adapt_refuses_pre_training_settings_for_a_given_model(
 
 def test_adapt_applies_the_noise_of_a_given_model_s_settings(saved_model: Path) -> None:
     config = adapt_config("--model", str(saved_model), "--set", "noise_type=normal", "--set", "noise_std=0.3")
-    assert config["settings"]["param"]["noise_std"] == 0.3
+    assert config.settings["param"]["noise_std"] == 0.3

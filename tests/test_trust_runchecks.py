@@ -185,7 +185,7 @@ class PoisonActor(BaseCallback):
 def test_a_run_that_turns_nan_stops_naming_the_step(engine: str) -> None:
     spec = tiny_spec("--engine", engine, "--set", "learning_starts=20")
     poison = [{f"{__name__}.PoisonActor": {"at": 37}}]  # pytest imports this file as a top-level module
-    poisoned = RunSpec(**{**spec.to_dict(), "settings": {**spec.settings, "callback": poison}})
+    poisoned = RunSpec.from_dict({**spec.to_dict(), "settings": {**spec.settings, "callback": poison}})
     task = CompareTask(poisoned)
     with pytest.raises(NonFiniteError) as error:
         if engine == "sb3":

@@ -23,6 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_paramact.common.evaluation import evaluate_episodes
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
@@ -73,7 +74,7 @@ def model_path(variant: str, seed: int) -> str:
 class PretrainTask:
     """Train the model of ``variant`` and ``seed`` with the registry's settings."""
 
-    config: dict[str, Any]
+    config: AdaptConfig
     variant: str
     seed: int
 
@@ -83,14 +84,14 @@ class PretrainTask:
 
     @property
     def total_steps(self) -> int:
-        return int(self.config["settings"][self.variant]["n_timesteps"])
+        return int(self.config.settings[self.variant]["n_timesteps"])
 
 
 @dataclass(frozen=True)
 class CellTask:
     """One cell: ``arm`` is ``"baseline"`` or a fine-tuning arm; ``model`` is the bytes of the model to adapt."""
 
-    config: dict[str, Any]
+    config: AdaptConfig
     variant: str
     seed: int
     arm: str
@@ -108,39 +109,33 @@ class CellTask:
 
     @property
     def total_steps(self) -> int:
-        return int(self.config["adapt_steps"]) if self.arm in FINE_TUNING_ARMS else 1
+        return self.config.adapt_steps if self.arm in FINE_TUNING_ARMS else 1
 
 
-def _settings(config: dict[str, Any], variant: str | None = None) -> dict[str, Any]:
-    settings: dict[str, dict[str, Any]] = config["settings"]
-    if variant is not None and variant in settings:
-        return settings[variant]
-    return next(iter(settings.values()), {})
+def _env(config: AdaptConfig, changed: bool) -> gym.Env:
+    env = Monitor(gym.make(config.env, **(config.pretraining().get("env_kwargs") or {})))
+    return ActuatorResponseWrapper(env, **config.response) if changed else env
 
 
-def _env(config: dict[str, Any], changed: bool) -> gym.Env:
-    env = Monitor(gym.make(config["env"], **(_settings(config).get("env_kwargs") or {})))
-    return ActuatorResponseWrapper(env, **config["response"]) if changed else env
-
-
-def _evaluate(config: dict[str, Any], model: Any, changed: bool) -> dict[str, Any]:
+def _evaluate(config: AdaptConfig, model: Any, changed: bool) -> dict[str, Any]:
     episodes = evaluate_episodes(
         model,
-        config["env"],
-        config["eval_seeds"],
-        max_steps=config["max_steps"],
-        env_kwargs=_settings(config).get("env_kwargs"),
-        wrapper=partial(ActuatorResponseWrapper, **config["response"]) if changed else None,
+        config.env,
+        list(config.eval_seeds),
+        max_steps=config.max_steps,
+        env_kwargs=config.pretraining().get("env_kwargs"),
+        wrapper=partial(ActuatorResponseWrapper, **config.response) if changed else None,
     )
     values = [float(episode.reward) for episode in episodes]
     return {"mean": float(np.mean(values)), "std": float(np.std(values)), "episodes": values}
 
 
 def _record(task: PretrainTask | CellTask, kind: str, result: dict[str, Any], files: dict[str, bytes]) -> RunOutput:
-    keys = {"variant": task.variant, "seed": task.seed, "algo": task.config["algo"], "env": task.config["env"]}
+    keys = {"variant": task.variant, "seed": task.seed, "algo": task.config.algo, "env": task.config.env}
     if isinstance(task, CellTask):
         keys["model_sha256"] = task.model_sha256
-    record = make_record(kind, task.run_id, task.config, {**keys, **result}, files, library_versions(), machine_info())
+    config = task.config.to_dict()
+    record = make_record(kind, task.run_id, config, {**keys, **result}, files, library_versions(), machine_info())
     return RunOutput(task.run_id, record, files)
 
 
@@ -180,11 +175,11 @@ def set_aside_stale_cells(cells: list[CellTask], store: RunStore, stream: TextIO
 
 def execute_pretrain(task: PretrainTask, reporter: StepReporter) -> RunOutput:
     """Train one model; its file comes back as bytes."""
-    config, settings = task.config, task.config["settings"][task.variant]
+    config, settings = task.config, task.config.settings[task.variant]
     th.manual_seed(task.seed)
     env = DummyVecEnv([lambda: _env(config, changed=False) for _ in range(int(settings.get("n_envs", 1)))])
     with scratch_folder() as tmp:
-        model = build_model(config["algo"], env, settings, seed=task.seed)
+        model = build_model(config.algo, env, settings, seed=task.seed)
         start = time.perf_counter()
         callbacks = CallbackList([*build_callbacks(settings), StepReportCallback(reporter, task.total_steps)])
         model.learn(settings["n_timesteps"], callback=callbacks)
@@ -201,7 +196,7 @@ def execute_cell(task: CellTask, reporter: StepReporter) -> RunOutput:
         path = tmp / "model.zip"
         path.write_bytes(task.model)
         if task.arm == "baseline":
-            model = ALGO_CLASSES[task.config["algo"]].load(path, device="cpu")
+            model = ALGO_CLASSES[task.config.algo].load(path, device="cpu")
             before, after = _evaluate(task.config, model, False), _evaluate(task.config, model, True)
             return _record(task, CELL, {"arm": "baseline", "model_file": task.model_file, "before": before,
                                         "after": after}, {})  # fmt: skip
@@ -209,20 +204,20 @@ def execute_cell(task: CellTask, reporter: StepReporter) -> RunOutput:
 
 
 def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, Any]:
-    """Adapt on the changed env with the task's arm, evaluating at ``config["eval_steps"]``."""
+    """Adapt on the changed env with the task's arm, evaluating at ``config.eval_steps``."""
     config = task.config
     env = DummyVecEnv([lambda: _env(config, changed=True)])
-    settings = _settings(config, task.variant)
+    settings = config.pretraining(task.variant)
     extra: dict[str, Any] = {
-        "buffer_size": max(config["adapt_steps"], 1),
-        "learning_starts": config["adapt_learning_starts"],
+        "buffer_size": max(config.adapt_steps, 1),
+        "learning_starts": config.adapt_learning_starts,
         # A model keeps the TensorBoard folder it was trained with (a compare run's was temporary);
         # adapting writes no TensorBoard logs, so none goes to that folder.
         "tensorboard_log": None,
     }
     if "noise_type" in settings:
         extra["action_noise"] = make_action_noise(settings["noise_type"], settings.get("noise_std"), env.action_space)
-    model = ALGO_CLASSES[config["algo"]].load(path, env=env, device="cpu", **extra)
+    model = ALGO_CLASSES[config.algo].load(path, env=env, device="cpu", **extra)
     model.set_random_seed(task.seed)
     th.manual_seed(task.seed)
     if task.arm == "head_only":
@@ -230,7 +225,7 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
     trunk = trunk_state(model.actor)
     counts = trainable_parameter_counts(model)
     start, done, curve = time.perf_counter(), 0, []
-    for step in config["eval_steps"]:
+    for step in config.eval_steps:
         callback = StepReportCallback(reporter, task.total_steps, offset=done)
         model.learn(step - done, reset_num_timesteps=done == 0, callback=callback)
         done = step

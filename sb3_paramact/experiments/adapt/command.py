@@ -35,6 +35,7 @@ from sb3_paramact.algorithms import BASE_ALGORITHMS
 from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.atomic import atomic_write_text
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.cells import (
     FINE_TUNING_ARMS,
     CellTask,
@@ -45,7 +46,7 @@ from sb3_paramact.experiments.adapt.cells import (
     open_store,
     set_aside_stale_cells,
 )
-from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, given_model, older_layout, resolve_config
+from sb3_paramact.experiments.adapt.config import RESPONSE_OPTIONS, older_layout, resolve_config
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.backends import (
     GRID_STOPS,
@@ -148,7 +149,7 @@ def _without_locations(config: dict[str, Any]) -> dict[str, Any]:
     return blank
 
 
-def check_resumable(config: dict[str, Any], out: Path) -> None:
+def check_resumable(config: AdaptConfig, out: Path) -> None:
     """Write ``config.json``, or check that the folder holds the same configuration.
 
     The models' paths may differ (the folder was cloned or moved, or its ``config.json`` is of the older layout
@@ -157,7 +158,7 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
     :raises ValueError: if ``out`` holds results of a different configuration
     """
     path = out / "config.json"
-    text = json.dumps(config, indent=1, sort_keys=True, default=str)  # a class in policy_kwargs: its name
+    text = json.dumps(config.to_dict(), indent=1, sort_keys=True, default=str)  # a class in policy_kwargs: its name
     current = json.loads(text)
     if path.exists():
         try:
@@ -181,18 +182,18 @@ def check_resumable(config: dict[str, Any], out: Path) -> None:
     atomic_write_text(path, text + "\n")
 
 
-def _model_name(config: dict[str, Any], variant: str, seed: int, source: Path) -> str:
+def _model_name(config: AdaptConfig, variant: str, seed: int, source: Path) -> str:
     """How a cell's record names its model: relative to ``--models-from`` or to ``--out``, or ``--model``'s path."""
-    entry = config.get("grid_models", {}).get(variant, {}).get(str(seed))
+    entry = (config.grid_models or {}).get(variant, {}).get(str(seed))
     if isinstance(entry, dict):
         return str(entry["file"])
-    if not config["models"].get(variant):
+    if not config.models.get(variant):
         return model_path(variant, seed)
     return str(source)
 
 
 def run_experiment(
-    config: dict[str, Any],
+    config: AdaptConfig,
     out: Path,
     workers: int,
     backend: str,
@@ -201,7 +202,7 @@ def run_experiment(
 ) -> int:
     """Pre-train (where needed), run every cell, then write the CSV, the table and the plot; the exit code.
 
-    :param models_from: The ``--models-from`` folder, in which ``config["grid_models"]`` names its models
+    :param models_from: The ``--models-from`` folder, in which ``config.grid_models`` names its models
     """
     from sb3_paramact.experiments.adapt.report import plot_curves, result_rows, summary_table, write_csv
 
@@ -209,15 +210,15 @@ def run_experiment(
     common: dict[str, Any] = {"workers": workers, "backend": backend, "ray_address": ray_address, "label": "adapt"}
     pretrain = [
         PretrainTask(config, variant, seed)
-        for variant in config["variants"]
-        for seed in config["seeds"]
-        if given_model(config, variant, seed, models_from) is None
+        for variant in config.variants
+        for seed in config.seeds
+        if config.given_model(variant, seed, models_from) is None
     ]
     failed = run_tasks(pretrain, execute_pretrain, store, **common).failed
     cells = []
-    for variant in config["variants"]:
-        for seed in config["seeds"]:
-            given = given_model(config, variant, seed, models_from)
+    for variant in config.variants:
+        for seed in config.seeds:
+            given = config.given_model(variant, seed, models_from)
             source = Path(given) if given else out / model_path(variant, seed)
             if not given and f"pretrain__{variant}__seed{seed}" in failed:
                 continue

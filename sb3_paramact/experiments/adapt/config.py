@@ -1,4 +1,4 @@
-"""``adapt``'s configuration: the command line checked step by step into one JSON-able dict; nothing trains."""
+"""``adapt``'s configuration: the command line checked step by step into one :class:`AdaptConfig`; nothing trains."""
 
 from __future__ import annotations
 
@@ -12,15 +12,17 @@ import gymnasium as gym
 from sb3_paramact.algorithms import policy_variant
 from sb3_paramact.common.safe_load import file_algorithms
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actuator
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.presets import PRESETS
 from sb3_paramact.experiments.common.options import parse_variants
-from sb3_paramact.experiments.common.presets import Preset, take_budget
+from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND, check_folder_of, open_compare_store
+from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
 from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.building import check_buildable
-from sb3_paramact.zoo.registry import known_envs, load_hyperparams
-from sb3_paramact.zoo.settings import ALGO_CLASSES, refuse_unapplied
+from sb3_paramact.zoo.registry import known_envs
+from sb3_paramact.zoo.settings import ALGO_CLASSES
 
 #: The rl-zoo3 wrapping keys ``adapt`` applies: ``n_envs`` (the pre-training's envs); the rest are refused.
 APPLIED_WRAPPING_KEYS: tuple[str, ...] = ("n_envs",)
@@ -175,20 +177,6 @@ def _preset(args: argparse.Namespace) -> Preset:
     return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
-def given_model(config: dict[str, Any], variant: str, seed: int, models_from: Path | None = None) -> str | None:
-    """The model file given for ``variant`` and ``seed`` (``--models-from``, else ``--model``); None: train one.
-
-    :param models_from: The ``--models-from`` folder, which ``config["grid_models"]`` names its models in
-        (a configuration of the older layout names them by absolute path instead)
-    """
-    entry = config.get("grid_models", {}).get(variant, {}).get(str(seed))
-    if isinstance(entry, dict):
-        if models_from is None:
-            raise ValueError("a configuration with --models-from's models needs its --models-from folder")
-        return str(Path(models_from) / entry["file"])
-    return entry or config["models"].get(variant)
-
-
 def older_layout(config: dict[str, Any]) -> bool:
     """Whether ``config`` is of the older layout, which names ``--models-from``'s models by absolute path."""
     return any(isinstance(entry, str) for seeds in config.get("grid_models", {}).values() for entry in seeds.values())
@@ -206,12 +194,13 @@ def _refuse_pretraining_settings(args: argparse.Namespace, option: str) -> None:
         )
 
 
-def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
-    """Check every option and return the run's full configuration (JSON-able); nothing is trained here.
+def resolve_config(args: argparse.Namespace) -> AdaptConfig:
+    """Check every option and return the experiment's configuration, resolved once; nothing is trained here.
 
     :raises ValueError: naming the bad option and the valid choices
     """
-    preset, set_overrides = take_budget(_preset(args), dict(args.overrides), args.n_timesteps)
+    preset = _preset(args)
+    sources = SettingSources.of(preset, dict(args.overrides), args.n_timesteps, APPLIED_WRAPPING_KEYS)
     algo, env_id = preset.algo, args.env
     registered = known_envs(algo)
     if args.model and args.models_from:
@@ -235,39 +224,32 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
-    overrides = preset.overrides_for(env_id, set_overrides)
-    if preset.n_timesteps is not None:
-        overrides["n_timesteps"] = preset.n_timesteps
     settings: dict[str, dict[str, Any]] = {}
-    refuse_unapplied(set_overrides, "--set", APPLIED_WRAPPING_KEYS)
     if env_id in registered:
         for variant in variants:
-            settings[variant] = load_hyperparams(algo, env_id, variant, overrides)
-            refuse_unapplied(
-                settings[variant], f"the {algo} settings of {env_id} (registry and preset):", APPLIED_WRAPPING_KEYS
-            )
+            settings[variant] = resolve_settings(sources, env_id, variant)
             if variant not in models and variant not in grid:
                 check_buildable(algo, env_id, settings[variant])
     elif dict(args.overrides) or args.n_timesteps:
         raise ValueError(f"--set and --n-timesteps need an env of the registry: {registered}")
     spec_steps = gym.spec(env_id).max_episode_steps
-    return {
-        "algo": algo,
-        "env": env_id,
-        "variants": variants,
-        "seeds": seeds,
-        "models": models,
-        # Only the models adapted: the folder may hold more seeds, and gain more later.
-        **({"grid_models": {v: {str(s): grid[v][str(s)] for s in seeds} for v in variants}} if grid else {}),
-        "settings": settings,
-        "response": response,
-        "adapt_steps": preset.adapt_steps,
-        "eval_every": preset.eval_every,
-        "eval_steps": eval_points(preset.adapt_steps, preset.eval_every),
-        "adapt_learning_starts": preset.adapt_learning_starts,
-        "eval_episodes": preset.eval_episodes,
+    return AdaptConfig(
+        algo=algo,
+        env=env_id,
+        variants=tuple(variants),
+        seeds=tuple(seeds),
+        models=models,
+        settings=settings,
+        response=response,
+        adapt_steps=preset.adapt_steps,
+        eval_every=preset.eval_every,
+        eval_steps=tuple(eval_points(preset.adapt_steps, preset.eval_every)),
+        adapt_learning_starts=preset.adapt_learning_starts,
+        eval_episodes=preset.eval_episodes,
         # compare's test episodes, not its checkpoint-selection ones: a grid's best model scores high on those.
-        "eval_seeds": [TEST_SEED_BASE + i for i in range(preset.eval_episodes)],
-        "max_steps": preset.max_steps or spec_steps or 1000,
-        "preset": args.preset,
-    }
+        eval_seeds=tuple(TEST_SEED_BASE + i for i in range(preset.eval_episodes)),
+        max_steps=preset.max_steps or spec_steps or 1000,
+        preset=args.preset,
+        # Only the models adapted: the folder may hold more seeds, and gain more later.
+        grid_models={v: {str(s): grid[v][str(s)] for s in seeds} for v in variants} if grid else None,
+    )

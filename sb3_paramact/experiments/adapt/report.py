@@ -13,21 +13,22 @@ from matplotlib.legend_handler import HandlerTuple
 
 from sb3_paramact.common.atomic import atomic_write_bytes, atomic_write_text
 from sb3_paramact.common.plotting import png_bytes
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.cells import ARMS
 from sb3_paramact.experiments.common.records import RunStore
 from sb3_paramact.experiments.stats import MeanStd, t_interval
 from sb3_paramact.heads.options import HEAD_VARIANTS
 
 
-def result_rows(config: dict[str, Any], store: RunStore) -> list[dict[str, Any]]:
+def result_rows(config: AdaptConfig, store: RunStore) -> list[dict[str, Any]]:
     """One row per variant, seed, arm and adaptation step, from the stored records."""
     rows: list[dict[str, Any]] = []
-    for variant in config["variants"]:
-        for seed in config["seeds"]:
+    for variant in config.variants:
+        for seed in config.seeds:
             base = store.load(f"{variant}__seed{seed}__baseline")
-            key = {"algo": config["algo"], "env": config["env"], "variant": variant, "seed": seed}
+            key = {"algo": config.algo, "env": config.env, "variant": variant, "seed": seed}
             rows.append({**key, "arm": "before_change", "adapt_step": 0, **_row(base["before"])})
-            for step in [0, *config["eval_steps"]]:
+            for step in [0, *config.eval_steps]:
                 rows.append({**key, "arm": "no_adaptation", "adapt_step": step, **_row(base["after"])})
             for arm in ("head_only", "full"):
                 rows.append({**key, "arm": arm, "adapt_step": 0, **_row(base["after"])})
@@ -65,21 +66,21 @@ def _mean_std(values: list[float]) -> str:
     return f"{stats.mean:.1f} ± {stats.std:.1f}"
 
 
-def summary_table(config: dict[str, Any], rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> str:
+def summary_table(config: AdaptConfig, rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> str:
     """A Markdown table: per variant, the reward before, right after and at the end of each arm.
 
     Each entry is the mean over seeds (± standard deviation over seeds) of the mean test reward.
     """
-    final = config["adapt_steps"]
+    final = config.adapt_steps
     lines = [
-        f"{config['algo'].upper()} on {config['env']}, actuator change "
-        + ", ".join(f"{k}={v}" for k, v in config["response"].items())
-        + f"; {final} adaptation steps, {config['eval_episodes']} test episodes, seeds {config['seeds']}",
+        f"{config.algo.upper()} on {config.env}, actuator change "
+        + ", ".join(f"{k}={v}" for k, v in config.response.items())
+        + f"; {final} adaptation steps, {config.eval_episodes} test episodes, seeds {list(config.seeds)}",
         "",
         "| variant | before change | right after | no adaptation | head-only | full | trains (head-only / full) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for variant in config["variants"]:
+    for variant in config.variants:
 
         def values(arm: str, step: int, variant: str = variant) -> list[float]:
             return [
@@ -103,9 +104,9 @@ def summary_table(config: dict[str, Any], rows: list[dict[str, Any]], records: l
     return "\n".join([*lines, "", *_interval_table(config, rows)])
 
 
-def _interval_table(config: dict[str, Any], rows: list[dict[str, Any]]) -> list[str]:
+def _interval_table(config: AdaptConfig, rows: list[dict[str, Any]]) -> list[str]:
     """Per variant and arm, the mean test reward over seeds with its 95 % Student-t interval, at each step."""
-    steps = [0, *config["eval_steps"]]
+    steps = [0, *config.eval_steps]
     lines = [
         "Mean over seeds of the mean test reward [95 % Student-t CI], before the change and at each adaptation "
         "step (step 0: right after the change):",
@@ -113,7 +114,7 @@ def _interval_table(config: dict[str, Any], rows: list[dict[str, Any]]) -> list[
         "| variant | arm | before change | " + " | ".join(f"step {step}" for step in steps) + " |",
         "|---|---|---|" + "---|" * len(steps),
     ]
-    for variant in config["variants"]:
+    for variant in config.variants:
         before = [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == "before_change"]
         for arm in ("no_adaptation", "head_only", "full"):
             cells = []
@@ -140,10 +141,10 @@ ARM_STYLES = {
 }
 
 
-def adapt_figure(config: dict[str, Any], rows: list[dict[str, Any]]) -> Figure:
+def adapt_figure(config: AdaptConfig, rows: list[dict[str, Any]]) -> Figure:
     """Per variant (panel): the mean test reward over seeds against adaptation steps for each arm, with the
     range over seeds as a band, and the mean before the change as a dashed line."""
-    variants, n_seeds = config["variants"], len(config["seeds"])
+    variants, n_seeds = config.variants, len(config.seeds)
     fig = Figure(figsize=(4.6 * len(variants), 4.2), layout="constrained")
     axes = fig.subplots(1, len(variants), sharey=True, squeeze=False)[0]
     handles: list[Any] = []
@@ -177,12 +178,12 @@ def adapt_figure(config: dict[str, Any], rows: list[dict[str, Any]]) -> Figure:
     fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=7,
                handler_map={tuple: HandlerTuple(ndivide=None)})  # fmt: skip
     fig.suptitle(
-        f"{config['algo'].upper()} {config['env']}: " + ", ".join(f"{k}={v}" for k, v in config["response"].items()),
+        f"{config.algo.upper()} {config.env}: " + ", ".join(f"{k}={v}" for k, v in config.response.items()),
         fontsize=10,
     )
     return fig
 
 
-def plot_curves(config: dict[str, Any], rows: list[dict[str, Any]], path: Path) -> None:
+def plot_curves(config: AdaptConfig, rows: list[dict[str, Any]], path: Path) -> None:
     """Write :func:`adapt_figure` to ``path`` as PNG (the same bytes for the same rows)."""
     atomic_write_bytes(path, png_bytes(adapt_figure(config, rows), dpi=120))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -88,28 +87,3 @@ class Preset:
         """
         changes = {name: getattr(args, name) for name in names}
         return self.with_changes(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
-
-
-def take_budget(preset: Preset, overrides: dict[str, Any], option: int | None) -> tuple[Preset, dict[str, Any]]:
-    """Apply ``--set n_timesteps=N`` as the training budget, as rl-zoo3's ``-params n_timesteps:N`` does.
-
-    The budget then replaces the preset's own, exactly as ``--n-timesteps N`` does.
-
-    :param preset: The preset, with the command line's options applied
-    :param overrides: The ``--set`` settings; ``n_timesteps`` is taken out of the returned copy
-    :param option: The ``--n-timesteps`` value, or None
-    :return: The preset with the budget, and the other overrides
-    :raises ValueError: for a budget that is not a positive whole number, or one that ``--n-timesteps`` contradicts
-    """
-    if "n_timesteps" not in overrides:
-        return preset, overrides
-    rest = dict(overrides)
-    value = rest.pop("n_timesteps")
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not number or not math.isfinite(value) or not float(value).is_integer() or value <= 0:
-        raise ValueError(
-            f"--set n_timesteps (the training budget, as --n-timesteps) must be a positive whole number, got {value!r}"
-        )
-    if option is not None and option != int(value):
-        raise ValueError(f"--set n_timesteps={value} and --n-timesteps {option} disagree; give one of them")
-    return preset.with_changes(n_timesteps=int(value)), rest

@@ -7,14 +7,11 @@ each head, and the paper's future work, training that alternates between the tru
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
-from typing import Any
 
 from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.heads.options import HEAD_VARIANTS
-from sb3_paramact.zoo.registry import compose_settings
-from sb3_paramact.zoo.settings import CAPS_ALGO_OF, Settings, validate_settings
+from sb3_paramact.zoo.settings import CAPS_ALGO_OF
 
 #: Fraction of the training budget that each phase of the ``*-lockstep`` variants lasts.
 LOCKSTEP_PHASE_FRACTION = 0.1
@@ -47,37 +44,6 @@ class Variant:
         if algo not in CAPS_ALGO_OF:
             raise ValueError(f"CAPS variants need --algo among {sorted(CAPS_ALGO_OF)}, got {algo!r}")
         return CAPS_ALGO_OF[algo]
-
-    def settings(
-        self,
-        algo: str,
-        env_id: str,
-        overrides: dict[str, Any],
-        n_timesteps: int | None,
-        entry: dict[str, Any] | None = None,
-    ) -> Settings:
-        """The registry's settings of ``env_id`` for this variant (or ``entry``): its policy, and its schedule callback.
-
-        Validated once, here; the grid, the worker and the model builder take them as they are.
-
-        :param algo: The command's algorithm (the CAPS form is taken here)
-        :param env_id: A registry env id
-        :param overrides: Settings replacing the registry's
-        :param n_timesteps: The training budget (None: the registry's)
-        :param entry: An entry of a ``--conf-file`` that replaces the registry's, or None
-        """
-        overrides = dict(overrides)
-        if n_timesteps is not None:
-            overrides["n_timesteps"] = n_timesteps
-        settings = compose_settings(self.algo(algo), env_id, self.policy, overrides, entry, "--conf-file")
-        if self.lockstep:
-            budget = settings["n_timesteps"]  # checked below, with the rest; a bad one gives phases of 1 until then
-            phase = max(1, int(budget * LOCKSTEP_PHASE_FRACTION)) if isinstance(budget, int | float) else 1
-            entries = settings.get("callback") or []
-            entries = copy.deepcopy(entries if isinstance(entries, list) else [entries])
-            entries.append({LOCKSTEP_CALLBACK: {"trunk_steps": phase, "head_steps": phase}})
-            settings["callback"] = entries
-        return validate_settings(self.algo(algo), settings)
 
 
 VARIANTS: dict[str, Variant] = {

@@ -23,7 +23,7 @@ from sb3_paramact.experiments.common.options import (
     parse_variants,
     positive_int,
 )
-from sb3_paramact.experiments.common.presets import Preset, take_budget
+from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.records import check_folder_of, check_regular_file
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
@@ -126,13 +126,13 @@ def preset_from_args(args: argparse.Namespace) -> Preset:
 
 def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
     """The preset with the command line's changes, and its runs; raises ValueError on bad input."""
-    preset, overrides = take_budget(preset_from_args(args), dict(args.overrides), args.n_timesteps)
+    preset = preset_from_args(args)
     variants = parse_variants(args.variants, list(VARIANTS)) if args.variants else DEFAULT_VARIANTS
     for path in args.conf_files:
         check_regular_file(path, "--conf-file")  # before anything opens it: a FIFO would block the read
     if args.conf_files:
         preset = preset.with_changes(conf_entries=read_conf_entries(args.conf_files, preset.envs, variants))
-    return preset, build_grid(preset, variants, overrides)
+    return preset, build_grid(preset, variants, dict(args.overrides), args.n_timesteps)
 
 
 def check_has_runs(out: Path, specs: list[RunSpec]) -> None:

@@ -32,7 +32,7 @@ COMPARED: tuple[str, ...] = ("seed_scores", "seed_caps_sm")
 
 def _cell(config: dict[str, Any]) -> str:
     """The run's cell with the engine left out, so that the two engines' runs of one cell pair up."""
-    return RunSpec(**{**config, "engine": "sb3"}).cell
+    return RunSpec.from_dict({**config, "engine": "sb3"}).cell
 
 
 def _score(record: dict[str, Any], measure: str) -> float:

@@ -7,6 +7,7 @@ from typing import Any
 
 from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
+from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
 from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.spec import ENGINES, MAX_SEED, RunSpec
 from sb3_paramact.experiments.compare.stacked_worker import check_stacked_cell
@@ -14,7 +15,6 @@ from sb3_paramact.experiments.compare.worker import check_run
 from sb3_paramact.stacked import ENGINE_NAME
 from sb3_paramact.zoo.building import check_buildable
 from sb3_paramact.zoo.registry import conf_entry, known_envs, read_conf_file
-from sb3_paramact.zoo.settings import refuse_unapplied
 
 
 def read_conf_entries(
@@ -69,11 +69,15 @@ def _check_preset(preset: Preset) -> None:
         raise ValueError(f"--seeds must lie in 0..{MAX_SEED} (the range SB3 seeds numpy with), got {out_of_range}")
 
 
-def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any]) -> list[RunSpec]:
-    """Every run of ``preset`` for ``variants``, with ``overrides`` over the preset's own.
+def build_grid(
+    preset: Preset, variants: tuple[str, ...], set_overrides: dict[str, Any], option: int | None = None
+) -> list[RunSpec]:
+    """Every run of ``preset`` for ``variants``, with ``--set``'s ``set_overrides`` over the preset's own.
 
-    Each env and variant's settings are built once here (policy, callbacks, noise), so that a bad setting
-    fails before any run starts.
+    :param option: The ``--n-timesteps`` value (already in ``preset``), which a ``--set n_timesteps`` must match
+
+    Each env and variant's settings are resolved once here (:func:`resolve_settings`) and built once
+    (policy, callbacks, noise), so that a bad setting fails before any run starts.
 
     :raises ValueError: naming the bad env, setting or value
     """
@@ -82,27 +86,19 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
     unknown = [env for env in preset.envs if env not in known_envs(preset.algo) and env not in given]
     if unknown:
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
+    sources = SettingSources.of(preset, set_overrides, option)
     specs = []
-    refuse_unapplied(overrides, "--set")
     for env_id in preset.envs:
-        merged = preset.overrides_for(env_id, overrides)
         for variant in variants:
-            algo = VARIANTS[variant].algo(preset.algo)
-            chosen = VARIANTS[variant]
-            entry = None if chosen.caps else preset.conf_entries.get((env_id, chosen.policy))
-            # A --conf-file entry is a tuned setting: of the preset's overrides only its budget applies over it.
-            budget = {k: v for k, v in preset.overrides_for(env_id, {}).items() if k == "n_timesteps"}
-            own = merged if entry is None else {**budget, **overrides}
-            settings = chosen.settings(preset.algo, env_id, own, preset.n_timesteps, entry)
-            refuse_unapplied(settings, f"the {algo} settings of {env_id} (registry and preset):")
+            settings = resolve_settings(sources, env_id, variant)
             if preset.train_episode_steps is not None and "max_episode_steps" in (settings.get("env_kwargs") or {}):
                 raise ValueError(
                     f"--train-episode-steps and env_kwargs' max_episode_steps both cut {env_id}'s training episodes: "
                     "give one"
                 )
-            n_timesteps = int(settings["n_timesteps"])
+            algo = VARIANTS[variant].algo(preset.algo)
             check_buildable(algo, env_id, settings)
-            eval_freq = preset.eval_freq or max(1, n_timesteps // 20)
+            eval_freq = preset.eval_freq or max(1, settings["n_timesteps"] // 20)
             for seed in preset.seeds:
                 specs.append(
                     RunSpec(
@@ -111,7 +107,6 @@ def build_grid(preset: Preset, variants: tuple[str, ...], overrides: dict[str, A
                         variant=variant,
                         seed=seed,
                         settings=settings,
-                        n_timesteps=n_timesteps,
                         eval_freq=eval_freq,
                         eval_episodes=preset.eval_episodes,
                         trials=preset.trials,

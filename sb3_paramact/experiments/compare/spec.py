@@ -24,8 +24,9 @@ class RunSpec:
     :param algo: ``"ddpg"`` or ``"td3"``
     :param variant: ``"param"`` or ``"classic"``
     :param seed: Training seed
-    :param settings: The registry's settings for this run (with overrides), rl-zoo3 style
-    :param n_timesteps: Training budget in environment steps
+    :param settings: The run's settings, rl-zoo3 style, as
+        :func:`~sb3_paramact.experiments.common.run_settings.resolve_settings` gives them; the training budget
+        is their ``n_timesteps``
     :param eval_freq: Environment steps between two checkpoint evaluations
     :param eval_episodes: Episodes per checkpoint evaluation
     :param trials: Test trials of the best checkpoint
@@ -43,7 +44,6 @@ class RunSpec:
     variant: str
     seed: int
     settings: dict[str, Any] = field(hash=False, compare=True)
-    n_timesteps: int
     eval_freq: int
     eval_episodes: int
     trials: int
@@ -52,13 +52,42 @@ class RunSpec:
     train_episode_steps: int | None = None
     engine: str = "sb3"
 
+    def __post_init__(self) -> None:
+        budget = self.settings.get("n_timesteps")
+        if not isinstance(budget, int) or isinstance(budget, bool) or budget <= 0:
+            raise ValueError(f"settings['n_timesteps'] (the training budget) must be a positive int, got {budget!r}")
+
+    @property
+    def n_timesteps(self) -> int:
+        """The training budget: the settings' ``n_timesteps``."""
+        return int(self.settings["n_timesteps"])
+
     def to_dict(self) -> dict[str, Any]:
-        data = asdict(self)
+        """The record's form (what run ids hash): the fields, and the budget beside the settings, as 0.2.0 wrote it."""
+        data: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            data[key] = value
+            if key == "settings":
+                data["n_timesteps"] = self.n_timesteps
         if data["train_episode_steps"] is None:
             del data["train_episode_steps"]
         if data["engine"] == "sb3":
             del data["engine"]
         return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunSpec:
+        """The run a record's ``config`` (:meth:`to_dict`) describes.
+
+        :raises ValueError: if its budget beside the settings differs from theirs
+        """
+        data = dict(data)
+        budget = data.pop("n_timesteps", None)
+        if budget is not None and budget != data["settings"].get("n_timesteps"):
+            raise ValueError(
+                f"n_timesteps={budget!r} differs from the settings' n_timesteps={data['settings'].get('n_timesteps')!r}"
+            )
+        return cls(**data)
 
     @property
     def cell(self) -> str:
