@@ -1,1 +1,1 @@
-"""``sb3-paramact compare``: train actor variants side by side under the paper's protocol and report."""
+"""``sb3-paramact compare``: train actor variants side by side under the project's protocol and report."""

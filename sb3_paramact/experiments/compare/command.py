@@ -1,4 +1,4 @@
-"""``sb3-paramact compare``: train actor variants side by side under the paper's protocol and report.
+"""``sb3-paramact compare``: train actor variants side by side under the project's protocol and report.
 
 Example: ``sb3-paramact compare --preset quick --out results/quick``. Rerunning the same command reuses
 every run whose record verifies, redoes damaged ones, and rewrites the report from all finished runs;
@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = CommandParser(
         allow_abbrev=False,
         prog="sb3-paramact compare",
-        description="Train the actor variants under the paper's protocol and report the paper's tables with "
+        description="Train the actor variants under the project's protocol (modelled on the paper's) and report the "
+        "paper's tables with "
         "confidence intervals, a Welch test and action smoothness.",
         epilog="presets: " + "; ".join(f"{name}: {preset.description}" for name, preset in PRESETS.items()),
     )

@@ -30,7 +30,8 @@ PRESETS: dict[str, Preset] = {
             "BipedalWalker-v3": {"n_timesteps": 800_000},
         },
         description="the paper's LunarLander and BipedalWalker claims at a budget that fits 2 cores: DDPG, 5 "
-        "seeds x 2 variants, net_arch=[64, 64], 2e5 and 8e5 steps (the paper's test protocol); measured "
+        "seeds x 2 variants, net_arch=[64, 64], 2e5 and 8e5 steps (the project's protocol, modelled on the paper's); "
+        "measured "
         "about 1000 s per LunarLander run and 3800 s per BipedalWalker run on a free core: about 13 core-hours",
     ),
     "paper-lite-regime": Preset(
