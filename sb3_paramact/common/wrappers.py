@@ -311,6 +311,36 @@ class ActuatorResponseWrapper(gym.ActionWrapper):
         return self.env.step(self.action(action))
 
 
+class TerminalCut(gym.Wrapper):
+    """End every episode after ``steps`` steps as a terminal state (``terminated``), not a truncation.
+
+    What a training loop that sets ``done=True`` at a time limit does: SB3's replay buffer then does not
+    bootstrap through the cut. The wrapped env must not end its episodes later (make it with
+    ``max_episode_steps=steps`` to lift its own limit).
+
+    :param env: The env
+    :param steps: Steps per episode, at least 1
+    """
+
+    def __init__(self, env: gym.Env, steps: int) -> None:
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        super().__init__(env)
+        self.steps = steps
+        self._taken = 0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self._taken = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self._taken += 1
+        if self._taken >= self.steps:
+            terminated, truncated = True, False
+        return observation, reward, terminated, truncated, info
+
+
 class NonFiniteError(ValueError):
     """A NaN or an infinity reached a training environment (:class:`FiniteCheck`)."""
 

@@ -22,6 +22,8 @@ class Preset:
         protocol), the env's time limit in ``adapt`` (1000 for an env without one)
     :param train_episode_steps: Cap on each *training* episode, a time limit (SB3 bootstraps through the
         cut, it is not a terminal state); None: the env's own limit. The paper trains with 200-step episodes.
+    :param train_episode_cut: How that cut ends a training episode (``compare``): ``"time-limit"`` (SB3
+        bootstraps through it) or ``"terminal"`` (``done=True`` at the cut, as a 2020 DDPG loop most likely did)
     :param engine: What trains the runs (``compare``): ``"sb3"``, SB3's ``learn`` one seed at a time, or
         ``"stacked"``, the seeds of each cell together (:mod:`sb3_paramact.stacked`)
     :param overrides: Registry settings replaced for every env (e.g. a smaller network)
@@ -55,6 +57,7 @@ class Preset:
     max_steps: int | None = 500
     train_episode_steps: int | None = None
     engine: str = "sb3"
+    train_episode_cut: str = "time-limit"
     overrides: dict[str, Any] = field(default_factory=dict)
     env_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     trials: int = 20

@@ -30,7 +30,7 @@ from sb3_paramact.experiments.common.records import open_compare_store as open_s
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
 from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
 from sb3_paramact.experiments.compare.presets import PRESETS
-from sb3_paramact.experiments.compare.spec import ENGINES, RunSpec
+from sb3_paramact.experiments.compare.spec import ENGINES, EPISODE_CUTS, RunSpec
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
 
 DEFAULT_PRESET = "quick"
@@ -67,6 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int("--train-episode-steps"),
         help="cut every training episode at this many steps, as a time limit (the paper: 200); test episodes "
         "keep --max-steps (default: the preset's, else the env's own limit)",
+    )
+    parser.add_argument(
+        "--train-episode-cut",
+        choices=EPISODE_CUTS,
+        help="how --train-episode-steps ends a training episode: time-limit (SB3 bootstraps through the cut; the "
+        "default) or terminal (done=True at the cut, as a 2020 DDPG loop most likely did)",
     )
     parser.add_argument(
         "--engine",
@@ -116,6 +122,7 @@ PRESET_OPTIONS: tuple[str, ...] = (
     "eval_freq",
     "eval_episodes",
     "train_episode_steps",
+    "train_episode_cut",
     "engine",
 )
 
@@ -240,6 +247,10 @@ def seeds_per_variant(specs: list[RunSpec]) -> int | str:
     return "; ".join(f"{env} {one(per_variant)}" for env, per_variant in counts.items())
 
 
+#: How the report's header names each way of cutting training episodes.
+_CUT_WORDS: dict[str, str] = {"time-limit": "a time limit", "terminal": "a terminal state"}
+
+
 def _header(args: argparse.Namespace, preset: Preset, command: str, specs: list[RunSpec]) -> dict[str, Any]:
     return {
         "command": command,
@@ -249,7 +260,7 @@ def _header(args: argparse.Namespace, preset: Preset, command: str, specs: list[
         "seeds per variant": seeds_per_variant(specs),
         "test protocol": f"{preset.trials} trials x {preset.episodes} episodes, at most {preset.max_steps} steps",
         **(
-            {"training episodes": f"cut at {preset.train_episode_steps} steps (a time limit)"}
+            {"training episodes": f"cut at {preset.train_episode_steps} steps ({_CUT_WORDS[preset.train_episode_cut]})"}
             if preset.train_episode_steps
             else {}
         ),

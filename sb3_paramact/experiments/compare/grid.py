@@ -9,7 +9,7 @@ from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
 from sb3_paramact.experiments.common.variants import VARIANTS
-from sb3_paramact.experiments.compare.spec import ENGINES, MAX_SEED, RunSpec
+from sb3_paramact.experiments.compare.spec import ENGINES, EPISODE_CUTS, MAX_SEED, RunSpec
 from sb3_paramact.experiments.compare.stacked_worker import check_stacked_cell
 from sb3_paramact.experiments.compare.worker import check_run
 from sb3_paramact.stacked import ENGINE_NAME
@@ -58,6 +58,12 @@ def _check_preset(preset: Preset) -> None:
         raise ValueError(
             f"--max-steps must be at least {MIN_STEPS}: the smoothness of a test episode compares consecutive "
             f"actions; got {preset.max_steps}"
+        )
+    if preset.train_episode_cut not in EPISODE_CUTS:
+        raise ValueError(f"--train-episode-cut must be one of {list(EPISODE_CUTS)}, got {preset.train_episode_cut!r}")
+    if preset.train_episode_cut != "time-limit" and preset.train_episode_steps is None:
+        raise ValueError(
+            f"--train-episode-cut {preset.train_episode_cut} needs --train-episode-steps (the cut's length in steps)"
         )
     if preset.engine not in ENGINES:
         raise ValueError(f"--engine must be one of {list(ENGINES)}, got {preset.engine!r}")
@@ -114,6 +120,7 @@ def build_grid(
                         max_steps=int(preset.max_steps or 500),
                         train_episode_steps=preset.train_episode_steps,
                         engine=preset.engine,
+                        train_episode_cut=preset.train_episode_cut,
                     )
                 )
             # Every engine's runs alike, before any starts: the cell's first run built, its env stepped once.

@@ -12,6 +12,10 @@ from sb3_paramact.experiments.common.seeds import EVAL_SEED_BASE, TEST_SEED_BASE
 #: What trains a grid's runs: SB3's ``learn`` (one seed per process), or the stacked engine (a cell's seeds together).
 ENGINES: tuple[str, ...] = ("sb3", "stacked")
 
+#: How a training episode cut (``train_episode_steps``) ends: a time limit (SB3 bootstraps through it) or a
+#: terminal state (as a loop that sets ``done=True`` at the cut does).
+EPISODE_CUTS: tuple[str, ...] = ("time-limit", "terminal")
+
 #: The largest seed: SB3's ``set_random_seed`` seeds numpy's legacy generator, which takes ``0 .. 2**32 - 1``.
 MAX_SEED = 2**32 - 1
 
@@ -34,6 +38,8 @@ class RunSpec:
     :param max_steps: Cap on every evaluation and test episode's length
     :param train_episode_steps: Cap on every training episode's length (a time limit), or None for the env's
         own; unset, it is left out of :meth:`to_dict`, so the runs made before it existed keep their ids
+    :param train_episode_cut: How that cut ends an episode (:data:`EPISODE_CUTS`); ``"time-limit"`` is left out
+        of :meth:`to_dict`, so the runs made before it existed keep their ids
     :param engine: What trains it (:data:`ENGINES`): ``"sb3"`` (SB3's ``learn``, one seed per process) or
         ``"stacked"`` (the seeds of a cell together, :mod:`sb3_paramact.stacked`); ``"sb3"`` is left out of
         :meth:`to_dict`, so the runs made before the engines existed keep their ids
@@ -51,6 +57,7 @@ class RunSpec:
     max_steps: int
     train_episode_steps: int | None = None
     engine: str = "sb3"
+    train_episode_cut: str = "time-limit"
 
     def __post_init__(self) -> None:
         budget = self.settings.get("n_timesteps")
@@ -73,6 +80,8 @@ class RunSpec:
             del data["train_episode_steps"]
         if data["engine"] == "sb3":
             del data["engine"]
+        if data["train_episode_cut"] == "time-limit":
+            del data["train_episode_cut"]
         return data
 
     @classmethod

@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_paramact.common.evaluation import BatchedPolicy, evaluate_episodes
 from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
-from sb3_paramact.common.wrappers import FiniteCheck, NonFiniteError
+from sb3_paramact.common.wrappers import FiniteCheck, NonFiniteError, TerminalCut
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
@@ -144,14 +144,18 @@ def training_env(spec: RunSpec) -> VecEnv:
     for NaN and infinity (:class:`~sb3_paramact.common.wrappers.FiniteCheck`: the run stops at the first one).
 
     With ``spec.train_episode_steps`` set, the env is made with that time limit in place of its own, so that a cut
-    above the env's own limit applies too; a truncation, which SB3's replay buffer does not treat as terminal.
+    above the env's own limit applies too: a truncation, which SB3's replay buffer does not treat as terminal, or
+    with ``spec.train_episode_cut == "terminal"`` a terminal state (:class:`TerminalCut`).
     """
     import gymnasium as gym
 
     kwargs = dict(spec.settings.get("env_kwargs") or {})
     if spec.train_episode_steps is not None:
         kwargs["max_episode_steps"] = spec.train_episode_steps
-    env = Monitor(gym.make(spec.env_id, **kwargs))
+    made = gym.make(spec.env_id, **kwargs)
+    if spec.train_episode_steps is not None and spec.train_episode_cut == "terminal":
+        made = TerminalCut(made, spec.train_episode_steps)
+    env = Monitor(made)
     return FiniteCheck(DummyVecEnv([lambda: env]))
 
 
