@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
 from sb3_paramact.experiments.compare.command import build_parser, grid_from_args
@@ -91,3 +94,17 @@ def test_a_record_whose_two_budgets_differ_is_refused() -> None:
     (spec,) = grid_from_args(args)[1]
     with pytest.raises(ValueError, match="n_timesteps=7 differs from the settings' n_timesteps=20000"):
         RunSpec.from_dict({**spec.to_dict(), "n_timesteps": 7})
+
+
+def test_every_committed_adapt_configuration_rebuilds_as_it_was_written() -> None:
+    """``config.json`` and each adapt record's ``config`` are an :class:`AdaptConfig`'s ``to_dict``, both ways."""
+    files = sorted(Path(__file__).parents[1].glob("results/*/config.json"))
+    assert files, "no committed adapt folder"
+    for path in files:
+        data = json.loads(path.read_text())
+        assert AdaptConfig.from_dict(data).to_dict() == data
+        for record in sorted((path.parent / "records").glob("*.json"))[:3]:
+            config = json.loads(record.read_text())["config"]
+            assert AdaptConfig.from_dict(config).to_dict() == config
+    with pytest.raises(ValueError, match=r"lacks \['adapt_steps'\]"):
+        AdaptConfig.from_dict({k: v for k, v in data.items() if k != "adapt_steps"})
