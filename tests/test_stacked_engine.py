@@ -59,6 +59,8 @@ CASES = [
     ("td3", "ParamTanhPolicy", 8, {}),
     ("ddpg", "ClassicTanhPolicy", 8, {}),
     ("ddpg", "ParamTanhPolicy", 8, {}),
+    ("td3", "ParamTanhPolicy", 2, {"policy_kwargs": {"learned": "slope"}}),
+    ("td3", "ParamTanhPolicy", 2, {"policy_kwargs": {"learned": "shift", "k_init": 2.0}}),
 ]
 
 

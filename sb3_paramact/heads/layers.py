@@ -134,6 +134,7 @@ class ParamTanh(nn.Module):
         self.k_init = options.k_init
         self.squash = options.squash
         self.weight_norm = options.weight_norm
+        self.learned = options.learned
         self._squash_fn = SQUASH_FUNCTIONS[self.squash]
         # 0-d tensors: an op with a tensor operand is cheaper than one with a Python number (measured).
         self.register_buffer("_k_min", th.tensor(self.k_min), persistent=False)
@@ -189,8 +190,16 @@ class ParamTanh(nn.Module):
             branches = _affine(branch_input, _weight_normed(self.direction, self.norm), self.bias)
         else:
             branches = self.branches(branch_input)
+        return self.from_branches(branches)
+
+    def from_branches(self, branches: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(k, x0)`` from the two branches' output ``(*, 2n)``, each fixed where :attr:`learned` says so.
+
+        A fixed one ignores its branch: that branch's parameters get no gradient and keep their initial values.
+        """
         k_logit, x0 = branches.chunk(2, dim=-1)
-        return self.bounded_slope(k_logit), x0
+        k = th.full_like(x0, self.k_init) if self.learned == "shift" else self.bounded_slope(k_logit)
+        return k, th.zeros_like(x0) if self.learned == "slope" else x0
 
     def bounded_slope(self, k_logit: th.Tensor) -> th.Tensor:
         """The slope ``k = k_min + (k_max - k_min) * sigmoid(k_logit)`` of the ``k`` branch's output."""
@@ -223,7 +232,7 @@ class ParamTanh(nn.Module):
         return (
             f"num_actuators={self.num_actuators}, branch_features={self.branch_features}, "
             f"k_range=({self.k_min}, {self.k_max}), k_init={self.k_init}, squash={self.squash!r}, "
-            f"weight_norm={self.weight_norm}"
+            f"weight_norm={self.weight_norm}" + (f", learned={self.learned!r}" if self.learned != "both" else "")
         )
 
 

@@ -20,6 +20,9 @@ Squash = Literal["tanh", "sigmoid"]
 SQUASHES: tuple[str, ...] = ("tanh", "sigmoid")
 #: Where the parameterised head's branches read: the pre-action ``x`` (the paper) or the last hidden layer.
 BRANCH_FROM: tuple[str, ...] = ("pre_action", "features")
+#: What the parameterised head learns (``learned``): both branches (the paper's head), the slope ``k`` alone
+#: (``x0`` fixed at 0) or the shift ``x0`` alone (``k`` fixed at ``k_init``), to take the head apart.
+LEARNED: tuple[str, ...] = ("both", "slope", "shift")
 #: Head variant (``compare``, ``adapt``, the registry) -> the policy name registered by ``import sb3_paramact``.
 HEAD_VARIANTS: dict[str, str] = {"param": "ParamTanhPolicy", "classic": "ClassicTanhPolicy"}
 #: The slope bounds of the paper's head (``k`` in [0.1, 25]).
@@ -87,6 +90,8 @@ class HeadOptions:
     :param k_init: Slope at initialisation, where the head equals ``tanh(k_init * x)`` (parameterised only)
     :param branch_from: ``"pre_action"`` (the branches read ``x``) or ``"features"`` (the last hidden layer)
     :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
+    :param learned: ``"both"`` (``k`` and ``x0``), ``"slope"`` (``x0 = 0``) or ``"shift"`` (``k = k_init``);
+        the head keeps both branches' tensors, so files and exports keep their shapes (parameterised only)
     """
 
     parameterised: bool = True
@@ -95,11 +100,16 @@ class HeadOptions:
     k_init: float = 1.0
     branch_from: str = "pre_action"
     squash: str = "tanh"
+    learned: str = "both"
 
     def __post_init__(self) -> None:
         if not isinstance(self.weight_norm, bool):
             raise TypeError(f"weight_norm must be True or False, got {self.weight_norm!r}")
+        if self.learned not in LEARNED:
+            raise ValueError(f"learned must be one of {LEARNED}, got {self.learned!r}")
         if not self.parameterised:
+            if self.learned != "both":
+                raise ValueError(f"learned={self.learned!r} needs the parameterised head; the classic head learns both")
             return
         k_range = check_k_range(self.k_range, self.k_init)
         if self.branch_from not in BRANCH_FROM:
@@ -129,4 +139,6 @@ class HeadOptions:
             "branch_from": self.branch_from,
             "squash": self.squash,
             "weight_norm": self.weight_norm,
+            # Only when set: the files and run ids of the full head stay as they were.
+            **({"learned": self.learned} if self.learned != "both" else {}),
         }

@@ -137,6 +137,10 @@ class HeadOptionAttributes:
     def squash(self) -> str:
         return self._param_option("squash")  # type: ignore[no-any-return]
 
+    @property
+    def learned(self) -> str:
+        return self._param_option("learned")  # type: ignore[no-any-return]
+
 
 class HeadPolicyMixin(HeadOptionAttributes, _PolicyBase):
     """A mixin placed before SB3's ``TD3Policy``, ``SACPolicy`` or sb3-contrib's ``TQCPolicy``.
@@ -205,6 +209,7 @@ class ParamHeadPolicy(HeadPolicyMixin):
     :param branch_from: ``"pre_action"`` (the Gaussian mean) or ``"features"`` (last hidden layer)
     :param squash: ``"tanh"`` or ``"sigmoid"`` (mapped to [-1, 1])
     :param weight_norm: Weight-normalise the two branch layers
+    :param learned: ``"both"``, ``"slope"`` (``x0 = 0``) or ``"shift"`` (``k = k_init``): the head taken apart
     :param kwargs: The family's SB3 policy's other arguments (``activation_fn``, ``features_extractor_class``, ...)
     """
 
@@ -220,10 +225,16 @@ class ParamHeadPolicy(HeadPolicyMixin):
         branch_from: str = "pre_action",
         squash: Squash = "tanh",
         weight_norm: bool = False,
+        learned: str = "both",
         **kwargs: Any,
     ) -> None:
         options = HeadOptions(
-            weight_norm=weight_norm, k_range=k_range, k_init=k_init, branch_from=branch_from, squash=squash
+            weight_norm=weight_norm,
+            k_range=k_range,
+            k_init=k_init,
+            branch_from=branch_from,
+            squash=squash,
+            learned=learned,
         )
         kwargs["features_extractor_class"] = self._take_head_options(
             options, observation_space, action_space, kwargs.get("features_extractor_class"), net_arch

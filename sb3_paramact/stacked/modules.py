@@ -83,8 +83,8 @@ def param_head(head: ParamTanh, params: Params, x: th.Tensor, branch_input: th.T
     """The parameterised head on stacked weights: ``head``'s own slope bound and squash."""
     if head.weight_norm:
         raise NotStackable("the stacked engine does not run weight-normalised heads (weight_norm=True)")
-    k_logit, x0 = linear(_sub(params, "branches"), branch_input).chunk(2, dim=-1)
-    return head.squash_with(x, head.bounded_slope(k_logit), x0)
+    k, x0 = head.from_branches(linear(_sub(params, "branches"), branch_input))
+    return head.squash_with(x, k, x0)
 
 
 def classic_head(head: ClassicTanh, params: Params, x: th.Tensor) -> th.Tensor:
