@@ -138,7 +138,7 @@ ZOO_TRAIN = ["zoo", "train", "--algo", "caps_td3", "--env", "Pendulum-v1", "-n",
 
 # (packages missing, command line, extra the hint names)
 MISSING_EXTRAS: list[tuple[list[str], list[str], str]] = [
-    (["rliable"], TINY_COMPARE, "experiments"),
+    (["tensorboard"], TINY_COMPARE, "experiments"),
     (["scipy"], TINY_COMPARE, "experiments"),
     (["scipy"], TINY_ADAPT, "experiments"),
     (["rl_zoo3"], ZOO_TRAIN, "zoo"),
@@ -149,7 +149,7 @@ MISSING_EXTRAS: list[tuple[list[str], list[str], str]] = [
 @pytest.mark.parametrize(
     ("blocked", "argv", "extra"),
     MISSING_EXTRAS,
-    ids=["compare-rliable", "compare-scipy", "adapt-scipy", "zoo-rl_zoo3", "enjoy-requests"],
+    ids=["compare-tensorboard", "compare-scipy", "adapt-scipy", "zoo-rl_zoo3", "enjoy-requests"],
 )
 def test_a_missing_extra_is_one_line_with_the_pip_command(
     blocked: list[str], argv: list[str], extra: str, tmp_path: Path
@@ -175,8 +175,9 @@ def test_the_extras_map_names_the_extras_of_pyproject() -> None:
     pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
     extras = pyproject["project"]["optional-dependencies"]
     for module, extra in EXTRA_OF_MODULE.items():
-        packages = [re.split(r"[\[<>=; ]", requirement)[0].replace("-", "_") for requirement in extras[extra]]
-        assert module in packages, (module, extra)
+        # a name or one of its extras: Box2D comes with gymnasium[box2d]
+        names = [name for requirement in extras[extra] for name in re.split(r"[\[\],<>=; ]", requirement)]
+        assert module.lower() in [name.replace("-", "_").lower() for name in names], (module, extra)
 
 
 def test_the_zoo_usage_names_are_the_algorithms_it_adds() -> None:

@@ -12,14 +12,12 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure as MplFigure
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Image, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_paramact.common.plotting import draw_activation_curves
+from sb3_paramact.common.extras import import_extra
 from sb3_paramact.common.sb3_compat import stdout_key, stdout_key_length, wrap_env
 from sb3_paramact.common.smoothness import caps_smoothness, mean_abs_delta
 from sb3_paramact.heads.layers import SQUASH_FUNCTIONS
@@ -184,6 +182,8 @@ class ParamActivationCallback(BaseCallback):
         # The next record is at the next multiple of each frequency, also after an earlier learn() call.
         self._next_log = (self.num_timesteps // self.log_freq + 1) * self.log_freq
         self._next_figure = (self.num_timesteps // self.figure_freq + 1) * self.figure_freq
+        if self._has_head and self._tensorboard_formats():  # the curves figure: matplotlib, asked for now, not later
+            import_extra("matplotlib.backends.backend_agg", "tensorboard", "ParamActivationCallback's curves figure")
 
     def _on_training_end(self) -> None:
         if self._eval_env is not None and self._user_eval_env is None:
@@ -362,6 +362,11 @@ def _draw_curves(
     k_range: tuple[float, float],
 ) -> np.ndarray:
     """The curves figure of :func:`~sb3_paramact.common.plotting.draw_activation_curves` as an RGB array."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure as MplFigure
+
+    from sb3_paramact.common.plotting import draw_activation_curves
+
     n_cols = min(len(names), 4)
     n_rows = -(-len(names) // n_cols)
     fig = MplFigure(figsize=(max(3.2, 2.6 * n_cols), 0.3 + 2.2 * n_rows), dpi=72, layout="constrained")

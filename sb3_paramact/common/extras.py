@@ -8,9 +8,9 @@ from collections.abc import Sequence
 from types import ModuleType
 
 EXTRA_OF_MODULE: dict[str, str] = {
-    "rliable": "experiments",
-    "arch": "experiments",
-    "pandas": "experiments",
+    "Box2D": "box2d",
+    "tensorboard": "tensorboard",
+    "matplotlib": "tensorboard",
     "scipy": "experiments",
     "rl_zoo3": "zoo",
     "requests": "zoo",
@@ -21,7 +21,8 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "onnxruntime": "export",
     "sb3_contrib": "contrib",
 }
-"""Top-level module -> the extra of ``pyproject.toml`` that installs it (scipy: also ``zoo``)."""
+"""Top-level module -> the extra of ``pyproject.toml`` that installs it (scipy: also ``zoo``; tensorboard, matplotlib
+and Box2D: also ``experiments``)."""
 
 
 class MissingExtraError(ModuleNotFoundError):
@@ -70,3 +71,27 @@ def import_extra(module: str, extra: str, purpose: str) -> ModuleType:
     except ModuleNotFoundError as error:
         missing = (error.name or module).split(".")[0]
         raise MissingExtraError(missing_extra_message(purpose, missing, extra), name=error.name) from error
+
+
+def require_env(env_id: str) -> None:
+    """Import the module of gymnasium env ``env_id``'s entry point, so that a missing dependency of the env
+    (Box2D for LunarLander and BipedalWalker: the ``box2d`` extra) stops a command at once.
+
+    Ids gymnasium does not know, and entry points given as callables, are left to the command.
+
+    :raises MissingExtraError: if the env's module needs a package that is not installed
+    """
+    import gymnasium as gym
+
+    try:
+        entry_point = gym.spec(env_id).entry_point
+    except gym.error.Error:
+        return
+    if not isinstance(entry_point, str):
+        return
+    try:
+        importlib.import_module(entry_point.split(":")[0])
+    except gym.error.DependencyNotInstalled as error:
+        cause = error.__cause__
+        missing = extra_error(cause, env_id) if isinstance(cause, ModuleNotFoundError) else None
+        raise missing or MissingExtraError(f"{env_id}: {error}") from error

@@ -14,6 +14,7 @@ from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, Ornst
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_paramact.common.extras import require_env
 from sb3_paramact.zoo.settings import (
     ALGO_CLASSES,
     NOISE_KEYS,
@@ -165,6 +166,7 @@ def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
     :param env_id: The env id (made with ``settings["env_kwargs"]``)
     :param settings: Settings (a :class:`Settings` of ``algo`` is taken as it is); ``n_timesteps`` is the budget
     :raises ValueError: naming the setting that cannot be built
+    :raises MissingExtraError: if the env needs a package that is not installed (Box2D)
     """
     settings = validated(algo, settings)
     budget = settings.get("n_timesteps")
@@ -175,6 +177,7 @@ def check_buildable(algo: str, env_id: str, settings: dict[str, Any]) -> None:
             f"learning_starts={starts} is not below the training budget n_timesteps={budget}: nothing would be "
             "trained; lower learning_starts or raise n_timesteps"
         )
+    require_env(env_id)
     try:
         env = gym.make(env_id, **(settings.get("env_kwargs") or {}))
     except Exception as error:

@@ -250,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        require_extra("experiments", ("sb3_paramact.experiments.stats",), "this command")  # scipy, for the report
+        # scipy and matplotlib, for the report and its figures
+        require_extra("experiments", ("sb3_paramact.experiments.stats", "matplotlib.figure"), "this command")
     except MissingExtraError as error:
         return report_missing_extra(parser.prog, error)
     try:
@@ -259,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         out = check_out_dir(args.out or Path("results") / f"adapt-{args.preset}")
         check_backend(args.backend, args.ray_address)
         check_resumable(config, out)
+    except MissingExtraError as error:  # an env's own package (Box2D), found while --env is checked
+        return report_missing_extra(parser.prog, error)
     except (ValueError, TypeError) as error:
         parser.error(str(error))
     try:

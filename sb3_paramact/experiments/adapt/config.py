@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 
 from sb3_paramact.algorithms import policy_variant
+from sb3_paramact.common.extras import require_env
 from sb3_paramact.common.safe_load import file_algorithms
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actuator
 from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
@@ -198,6 +199,7 @@ def resolve_config(args: argparse.Namespace) -> AdaptConfig:
     """Check every option and return the experiment's configuration, resolved once; nothing is trained here.
 
     :raises ValueError: naming the bad option and the valid choices
+    :raises MissingExtraError: if ``--env`` needs a package that is not installed (Box2D)
     """
     preset = _preset(args)
     sources = SettingSources.of(preset, dict(args.overrides), args.n_timesteps, APPLIED_WRAPPING_KEYS)
@@ -207,6 +209,7 @@ def resolve_config(args: argparse.Namespace) -> AdaptConfig:
         raise ValueError("give --model or --models-from, not both")
     if args.model is None and args.models_from is None and env_id not in registered:
         raise ValueError(f"--env must be one of {registered} for {algo} (or give --model), got {env_id!r}")
+    require_env(env_id)
     try:
         probe = gym.make(env_id)
     except gym.error.Error as error:

@@ -318,10 +318,15 @@ def main(argv: list[str] | None = None) -> int:
             check_has_runs(out, specs)
         out_dir = check_out_dir(out)
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
+    except MissingExtraError as error:  # an env's own package (Box2D), found while the grid is checked
+        return report_missing_extra(parser.prog, error)
     except (ValueError, TypeError) as error:
         parser.error(str(error))
     try:
-        require_extra("experiments", ("sb3_paramact.experiments.stats", "rliable.library"), "this command")
+        # scipy for the statistics, matplotlib for the figures; to train, TensorBoard (each run logs to it).
+        require_extra("experiments", ("sb3_paramact.experiments.stats", "matplotlib.figure"), "this command")
+        if not args.report_only:
+            require_extra("experiments", ("torch.utils.tensorboard",), "this command")
     except MissingExtraError as error:
         return report_missing_extra(parser.prog, error)
     from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message
