@@ -50,12 +50,29 @@ def test_the_budget_rewrite_reaches_every_form_the_pages_use() -> None:
     assert shrink_budgets(code, 7) == 'm.learn(7)\nm.learn(7, callback=c)\noverrides={"n_timesteps": 7}'
 
 
+def _quick_report_scores(folder: Path) -> None:
+    """``results/quick/scores.npz`` and ``scores.json``, from a committed report of the quick preset."""
+    import json
+
+    from sb3_paramact.experiments.compare.scores import write_scores
+
+    summaries = json.loads((ROOT / "results" / "quick-stacked" / "summary.json").read_text(encoding="utf-8"))
+    (folder / "results" / "quick").mkdir(parents=True)
+    write_scores(folder / "results" / "quick", summaries)
+
+
+#: The files a page's blocks read that the reader has made by then (compare.md: a report's scores).
+READ_FILES = {"compare.md": _quick_report_scores}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES, ids=[page.name for page in PAGES])
 def test_every_python_block_runs_as_written(page: Path, tmp_path: Path) -> None:
     found = blocks(page, "python")
     if not found:
         pytest.skip(f"{page.name} has no python block")
+    if page.name in READ_FILES:
+        READ_FILES[page.name](tmp_path)
     for line, code in found:
         result = run_without(NOT_IN_BASE_INSTALL, shrink_budgets(code), cwd=tmp_path, timeout=600)
         assert result.returncode == 0, f"{page.name}, the block at line {line}:\n{code}\n{result.stderr[-3000:]}"

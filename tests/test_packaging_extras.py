@@ -120,7 +120,7 @@ def test_compare_runs_without_rliable(tmp_path: Path) -> None:
     ]  # fmt: skip
     result = run_command_without(["rliable", "arch", "pandas"], argv, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert (tmp_path / "out" / "report.md").is_file()
+    assert (tmp_path / "out" / "report.md").is_file() and (tmp_path / "out" / "scores.npz").is_file()
 
 
 # -- the extras and the metadata ---------------------------------------------------------------------
@@ -164,3 +164,87 @@ def test_the_metadata_has_the_licence_the_addresses_and_sb3_s_classifiers() -> N
     sb3 = metadata("stable_baselines3").get_all("Classifier") or []
     assert set(sb3) <= set(project["classifiers"])
     assert f"Programming Language :: Python :: {sys.version_info.major}.{sys.version_info.minor}" in sb3
+
+
+# -- the scores for rliable ----------------------------------------------------------------------------------
+
+#: rliable's bootstrap repetitions in these tests; the tolerance is the Monte-Carlo error of that many.
+RLIABLE_REPS = 2_000
+
+
+def _summary(seeds: list[int], scores: list[float]) -> dict[str, Any]:
+    return {"seeds": seeds, "seed_scores": scores}
+
+
+def test_the_score_table_has_a_row_per_seed_on_every_task_and_a_column_per_task() -> None:
+    from sb3_paramact.experiments.compare.scores import score_table
+
+    summaries = {
+        "A-v0": {"variants": {"param": _summary([2, 0, 1], [2.0, 0.0, 1.0]), "classic": _summary([0], [5.0])}},
+        "B-v0": {"variants": {"param": _summary([0, 2], [10.0, 12.0])}},
+    }
+    arrays, index = score_table(summaries)
+    assert list(arrays) == ["param"] and arrays["param"].tolist() == [[0.0, 10.0], [2.0, 12.0]]
+    assert index["tasks"] == ["A-v0", "B-v0"] and index["seeds"] == {"param": [0, 2]}
+    assert index["left_out"] == {"classic": "no runs on B-v0", "param": "seeds [1] have no run on every task"}
+
+
+def test_the_score_file_is_the_same_bytes_each_time_and_numpy_reads_it() -> None:
+    import io
+
+    import numpy as np
+
+    from sb3_paramact.experiments.compare.scores import npz_bytes
+
+    arrays = {"param": np.arange(6.0).reshape(3, 2), "classic": np.ones((2, 2))}
+    first = npz_bytes(arrays)
+    assert npz_bytes(arrays) == first
+    loaded = dict(np.load(io.BytesIO(first)))
+    assert list(loaded) == ["param", "classic"] and all(np.array_equal(loaded[k], arrays[k]) for k in arrays)
+
+
+@pytest.mark.slow
+def test_rliable_reads_the_scores_of_a_rebuilt_report_interval_for_interval(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A committed report rebuilt with --report-only: report.md and summary.json stay byte for byte, and rliable's
+    IQM intervals on scores.npz are the report's own, within the Monte-Carlo error of rliable's repetitions."""
+    import json
+    import shutil
+
+    import numpy as np
+
+    rly = pytest.importorskip("rliable.library")
+    metrics = pytest.importorskip("rliable.metrics")
+    from sb3_paramact.experiments.compare.command import main
+    from sb3_paramact.experiments.stats import iqm_interval
+
+    committed = ROOT / "results" / "quick-sac"  # 3 variants x 5 seeds; rebuilt as /work/tools/rebuild.sh does
+    shutil.copytree(committed, tmp_path / "results" / "quick-sac")
+    monkeypatch.chdir(tmp_path)
+    argv = ["--preset", "quick", "--algo", "sac", "--variants", "param", "classic", "mlp"]
+    assert main([*argv, "--out", "results/quick-sac", "--report-only"]) == 0
+    out = tmp_path / "results" / "quick-sac"
+    for name in ("report.md", "summary.json", "runs.jsonl", "episodes.csv"):
+        assert (out / name).read_bytes() == (committed / name).read_bytes(), name
+
+    index = json.loads((out / "scores.json").read_text(encoding="utf-8"))
+    scores = dict(np.load(out / "scores.npz"))
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert index["tasks"] == list(summary) and sorted(scores) == ["classic", "mlp", "param"]
+    # Seeded, so that the test does not flake; the tolerance holds for any seed.
+    points, intervals = rly.get_interval_estimates(
+        scores,
+        lambda s: np.array([metrics.aggregate_iqm(s)]),
+        reps=RLIABLE_REPS,
+        random_state=np.random.RandomState(0),
+    )
+    for column, task in enumerate(index["tasks"]):
+        for variant, array in scores.items():
+            reported = summary[task]["variants"][variant]
+            assert index["seeds"][variant] == sorted(reported["seeds"])
+            point, low, high, _ = reported["iqm"]  # the report's bootstrap: enumerated exactly for 5 seeds
+            tolerance = iqm_interval(array[:, column], reps=RLIABLE_REPS).error + 1e-9 * abs(point)
+            assert points[variant][0] == pytest.approx(point, rel=1e-12)
+            assert abs(intervals[variant][0, 0] - low) <= tolerance, (variant, intervals[variant], low, tolerance)
+            assert abs(intervals[variant][1, 0] - high) <= tolerance, (variant, intervals[variant], high, tolerance)

@@ -23,6 +23,7 @@ from sb3_paramact.experiments.common.records import open_compare_store as open_s
 from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
+from sb3_paramact.experiments.compare.scores import write_scores
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.verdicts import DIGITS, judge, verdicts_section
 from sb3_paramact.experiments.stats import (
@@ -326,7 +327,8 @@ def write_report(
     reps: int | None = None,
     report_dir: Path | None = None,
 ) -> Path:
-    """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``report.md`` and ``figures/`` for the grid.
+    """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``scores.npz`` and ``scores.json`` (the per-seed
+    scores for rliable, :mod:`~sb3_paramact.experiments.compare.scores`), ``report.md`` and ``figures/`` for the grid.
 
     :param out_dir: The comparison's output folder (its records and run files)
     :param specs: The grid; runs without a finished record are listed as missing
@@ -354,6 +356,7 @@ def write_report(
     summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
     judge(summaries)
     atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
+    write_scores(report_dir, summaries)
 
     written = set()
     for env, by_variant in grouped.items():
