@@ -248,3 +248,9 @@ def test_rliable_reads_the_scores_of_a_rebuilt_report_interval_for_interval(
             assert points[variant][0] == pytest.approx(point, rel=1e-12)
             assert abs(intervals[variant][0, 0] - low) <= tolerance, (variant, intervals[variant], low, tolerance)
             assert abs(intervals[variant][1, 0] - high) <= tolerance, (variant, intervals[variant], high, tolerance)
+
+
+def test_the_zoo_extra_installs_what_the_rl_zoo3_page_s_commands_use() -> None:
+    page = (ROOT / "docs" / "rl-zoo3.md").read_text(encoding="utf-8")
+    assert "-tb runs/tb" in page and 'pip install -e ".[zoo]"' in page
+    assert {"rl-zoo3", "tensorboard", "seaborn"} <= set(_names(PYPROJECT["project"]["optional-dependencies"]["zoo"]))
