@@ -355,7 +355,8 @@ def _first(items: Iterable[str]) -> str | None:
 
 def compare_consistency(record: dict[str, Any], root: Path) -> str | None:
     """What in a ``compare`` record disagrees: each episode's step reward with its reward and length, the test
-    mean with the episodes, the best checkpoint with the curve, and test episode 0 with its traced rewards."""
+    mean with the episodes, the best checkpoint with the curve, test episode 0 with its traced rewards, and the
+    curve with the run's ``evaluations.npz`` (where the record lists one)."""
     episodes, curve = record["episodes"], record["curve"]
     if not isinstance(episodes, list) or not episodes or not all(isinstance(e, dict) for e in episodes):
         return "its episodes are not a non-empty list of episodes"
@@ -375,6 +376,11 @@ def compare_consistency(record: dict[str, Any], root: Path) -> str | None:
         traced = [e for e in episodes if e.get("trial") == 0 and e.get("episode") == 0]
     except (KeyError, TypeError, ValueError) as error:
         return f"its episodes or curve lack a number ({type(error).__name__}: {error})"
+    return _trace_disagrees(record, root, traced) or _evaluations_disagree(record, root)
+
+
+def _trace_disagrees(record: dict[str, Any], root: Path, traced: list[dict[str, Any]]) -> str | None:
+    """What in test episode 0 disagrees with the run's trace (None when it lists no trace)."""
     trace = _first(relative for relative in record["files"] if relative.endswith("trace.npz"))
     if trace is None or not traced:
         return None
@@ -391,6 +397,27 @@ def compare_consistency(record: dict[str, Any], root: Path) -> str | None:
             f"{trace} ({float(np.sum(steps))!r} over {len(steps)} steps)"
         )
     return None
+
+
+def _evaluations_disagree(record: dict[str, Any], root: Path) -> str | None:
+    """What in the curve disagrees with the run's ``evaluations.npz`` (None when it lists none: older records)."""
+    name = _first(relative for relative in record["files"] if relative.endswith("/evaluations.npz"))
+    if name is None:
+        return None
+    try:
+        with np.load(io.BytesIO(read_regular(root / name)), allow_pickle=False) as data:
+            timesteps, results, lengths = data["timesteps"], data["results"], data["ep_lengths"]
+    except (OSError, ValueError, KeyError) as error:
+        return f"its evaluations {name} cannot be read ({type(error).__name__})"
+    try:
+        curve = [(point["timestep"], point["mean"]) for point in record["curve"]]
+    except (KeyError, TypeError) as error:
+        return f"its curve lacks a number ({type(error).__name__}: {error})"
+    if results.ndim != 2 or lengths.shape != results.shape or timesteps.tolist() != [step for step, _ in curve]:
+        return f"its evaluations {name} are not at the steps of its curve"
+    means = results.mean(axis=1)
+    bad = _first(str(step) for (step, mean), row in zip(curve, means, strict=True) if not close(mean, float(row)))
+    return None if bad is None else f"its curve's mean at step {bad} is not that of {name}"
 
 
 def open_compare_store(out_dir: Path) -> RunStore:

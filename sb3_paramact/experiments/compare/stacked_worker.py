@@ -18,6 +18,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
 from sb3_paramact.experiments.common.scratch import scratch_folder
+from sb3_paramact.experiments.compare.field_outputs import MONITOR_FILE
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.worker import (
     BestCheckpointCallback,
@@ -95,7 +96,8 @@ def execute_stacked(task: StackedTask | CompareTask, reporter: StepReporter) -> 
         def make(seed: int) -> Any:
             spec = by_seed[seed]
             tb = str(folders[spec.run_id] / "tb")
-            return build_model(spec.algo, training_env(spec), spec.settings, seed=seed, tensorboard_log=tb)
+            env = training_env(spec, folders[spec.run_id] / MONITOR_FILE)
+            return build_model(spec.algo, env, spec.settings, seed=seed, tensorboard_log=tb)
 
         engine = StackedEngine.build(make, list(by_seed))
         checkpoints = [BestCheckpointCallback(spec, folders[spec.run_id] / "best_model.zip") for spec in specs]

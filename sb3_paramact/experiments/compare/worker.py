@@ -31,6 +31,13 @@ from sb3_paramact.experiments.common.progress import StepReportCallback, StepRep
 from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND as RECORD_KIND
 from sb3_paramact.experiments.common.records import make_record
 from sb3_paramact.experiments.common.scratch import scratch_folder
+from sb3_paramact.experiments.compare.field_outputs import (
+    HPARAM_METRICS,
+    MONITOR_FILE,
+    evaluations_npz,
+    log_hparams,
+    zoo_files,
+)
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.heads.policy import has_param_head
 from sb3_paramact.zoo.building import build_callbacks, build_model
@@ -49,6 +56,9 @@ class BestCheckpointCallback(BaseCallback):
         self.spec = spec
         self.save_path = save_path
         self.curve: list[dict[str, float]] = []
+        #: Each evaluation's episode rewards and lengths, for the run's ``evaluations.npz``.
+        self.episode_rewards: list[list[float]] = []
+        self.episode_lengths: list[list[int]] = []
         self.best_mean = -np.inf
         self.best_timestep = -1
 
@@ -67,6 +77,8 @@ class BestCheckpointCallback(BaseCallback):
                 f"training step {self.num_timesteps}: the checkpoint evaluation's mean reward is {mean}"
             )
         self.curve.append({"timestep": int(self.num_timesteps), "mean": mean, "std": float(rewards.std())})
+        self.episode_rewards.append([float(r.reward) for r in results])
+        self.episode_lengths.append([int(r.length) for r in results])
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/std_reward", float(rewards.std()))
         # As SB3's EvalCallback does: write now, at this step, not at the next episode-based dump.
@@ -139,19 +151,22 @@ def trace_episode(model: BaseAlgorithm, spec: RunSpec) -> dict[str, np.ndarray]:
     return trace
 
 
-def training_env(spec: RunSpec) -> VecEnv:
+def training_env(spec: RunSpec, monitor_file: Path | None = None) -> VecEnv:
     """The env a run trains on, wrapped as SB3 wraps an env it is given (``Monitor``, ``DummyVecEnv``) and checked
     for NaN and infinity (:class:`~sb3_paramact.common.wrappers.FiniteCheck`: the run stops at the first one).
 
     With ``spec.train_episode_steps`` set, the env is made with that time limit in place of its own, so that a cut
     above the env's own limit applies too; a truncation, which SB3's replay buffer does not treat as terminal.
+
+    :param spec: The run
+    :param monitor_file: Where ``Monitor`` writes its CSV of the training episodes (None: nowhere)
     """
     import gymnasium as gym
 
     kwargs = dict(spec.settings.get("env_kwargs") or {})
     if spec.train_episode_steps is not None:
         kwargs["max_episode_steps"] = spec.train_episode_steps
-    env = Monitor(gym.make(spec.env_id, **kwargs))
+    env = Monitor(gym.make(spec.env_id, **kwargs), None if monitor_file is None else str(monitor_file))
     return FiniteCheck(DummyVecEnv([lambda: env]))
 
 
@@ -240,7 +255,8 @@ def _execute(
 ) -> RunOutput:
     start = time.time()
     run_id = spec.run_id
-    model = build_model(spec.algo, training_env(spec), spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
+    env = training_env(spec, work / MONITOR_FILE)
+    model = build_model(spec.algo, env, spec.settings, seed=spec.seed, tensorboard_log=str(work / "tb"))
     best_path = work / "best_model.zip"
     checkpoint = BestCheckpointCallback(spec, best_path)
     steps = StepReportCallback(reporter, spec.n_timesteps)
@@ -260,7 +276,8 @@ def finish_run(
     """Test and trace a trained run's best checkpoint and make its record and files.
 
     :param spec: The run
-    :param work: Its folder: the checkpoint is ``checkpoint.save_path``, TensorBoard logs under ``tb``
+    :param work: Its folder: the checkpoint is ``checkpoint.save_path``, TensorBoard logs under ``tb``, the training
+        env's ``Monitor`` file is :data:`~sb3_paramact.experiments.compare.field_outputs.MONITOR_FILE`
     :param checkpoint: The callback that selected the best checkpoint
     :param train_seconds: Seconds its training took (its share, for runs trained together); the record's
         ``total_seconds`` is that plus its own ``test_seconds``, so that runs trained together count once
@@ -281,9 +298,15 @@ def finish_run(
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **trace)  # type: ignore[arg-type]
     files = {f"runs/{run_id}/trace.npz": buffer.getvalue()}
+    curve_steps = [int(point["timestep"]) for point in checkpoint.curve]
+    evaluations = evaluations_npz(curve_steps, checkpoint.episode_rewards, checkpoint.episode_lengths)
+    files.update(zoo_files(spec, evaluations, work / MONITOR_FILE))
     # The model is an artifact: the results do not need it, and a checkout may leave large ones out of git.
     artifacts = {f"runs/{run_id}/best_model.zip": checkpoint.save_path.read_bytes()}
     test_seconds = time.time() - test_start
+    test_mean = float(np.mean([e["reward"] for e in episodes]))
+    metrics = dict(zip(HPARAM_METRICS, (test_mean, checkpoint.best_mean), strict=True))
+    log_hparams(checkpoint.model, spec, metrics)
     result = {
         "policy_class": type(best.policy).__name__,
         "train_seconds": train_seconds,
@@ -292,7 +315,7 @@ def finish_run(
         "curve": checkpoint.curve,
         "best_timestep": checkpoint.best_timestep,
         "best_eval_mean": checkpoint.best_mean,
-        "test_mean_reward": float(np.mean([e["reward"] for e in episodes])),
+        "test_mean_reward": test_mean,
         "episodes": episodes,
         "pid": os.getpid(),
         **extra,
