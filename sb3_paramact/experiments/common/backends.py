@@ -204,6 +204,114 @@ def check_backend(backend: str, ray_address: str | None) -> None:
     check_ray_address(ray_address)
 
 
+#: Times Ray reruns a task whose worker process or node died (the run starts again from its first step).
+RAY_TASK_RETRIES = 3
+#: Packages that must have the driver's version on every node: they decide what a run trains and tests on.
+NODE_PACKAGES: tuple[str, ...] = ("stable-baselines3", "sb3-contrib", "gymnasium")
+#: Seconds each node has to set up the package and answer the first task.
+NODE_CHECK_SECONDS = 300.0
+
+
+def ray_runtime_env() -> dict[str, Any]:
+    """The ``runtime_env`` of the ray backend's tasks: this process's copy of the package, shipped to every node.
+
+    Ray uploads the package's folder once per cluster and puts it first on each worker's path, so a node runs
+    the driver's code whether it has the package installed or not (its dependencies it must have).
+    """
+    import sb3_paramact
+
+    return {"py_modules": [str(Path(sb3_paramact.__file__).resolve().parent)], "excludes": ["__pycache__/", "*.pyc"]}
+
+
+def version_probe() -> Callable[[], dict[str, str]]:
+    """What a node runs first: its address, and the versions of sb3_paramact (as imported) and of
+    :data:`NODE_PACKAGES`, or the import's error. A closure, which Ray sends by value: it runs where the package
+    cannot be imported."""
+    packages = NODE_PACKAGES
+
+    def versions() -> dict[str, str]:
+        import platform
+        from importlib import metadata
+
+        import ray
+
+        report = {"node": ray.util.get_node_ip_address(), "python": platform.python_version()}
+        try:
+            import sb3_paramact
+        except Exception as error:  # what a node lacks is the package's own dependencies
+            return {**report, "error": f"cannot import sb3_paramact ({type(error).__name__}: {error})"}
+        report["sb3-paramact"] = sb3_paramact.__version__
+        report["sb3-paramact-file"] = sb3_paramact.__file__
+        for name in packages:
+            try:
+                report[name] = metadata.version(name)
+            except metadata.PackageNotFoundError:
+                report[name] = "not installed"
+        return report
+
+    return versions
+
+
+def node_refusal(driver: dict[str, str], reports: list[dict[str, str]]) -> str | None:
+    """The reason the grid cannot run on these nodes (the first node that lacks something), or None.
+
+    :param driver: What :func:`version_probe` finds in this process
+    :param reports: What it finds on each node
+    """
+    for report in reports:
+        node = f"Ray node {report['node']}"
+        if "error" in report:
+            return f"{node} {report['error']}; install the package's dependencies there (pip install -e '.[ray]')"
+        for name in ("sb3-paramact", *NODE_PACKAGES):
+            if report.get(name) != driver.get(name):
+                return (
+                    f"{node} has {name} {report.get(name)}, this driver {driver.get(name)}; install the same "
+                    f"version on every node"
+                )
+    return None
+
+
+def check_ray_nodes(ray: Any, runtime_env: dict[str, Any], timeout: float = NODE_CHECK_SECONDS) -> int:
+    """Run one tiny task on each live node with CPUs; refuse the cluster if a node cannot run the grid's tasks.
+
+    :param ray: The ``ray`` module, connected
+    :param runtime_env: What the tasks run with (:func:`ray_runtime_env`)
+    :param timeout: Seconds all nodes have to answer
+    :returns: The number of nodes checked
+    :raises BackendUnavailable: naming the node and what it lacks or has in another version
+    """
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    versions = version_probe()
+    nodes = [node for node in ray.nodes() if node.get("Alive") and node.get("Resources", {}).get("CPU", 0) > 0]
+    probe = ray.remote(num_cpus=0, runtime_env=runtime_env, max_retries=RAY_TASK_RETRIES)(versions)
+    refs = {
+        probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node["NodeID"], soft=False)).remote(): node
+        for node in nodes
+    }
+    reports = []
+    for ref, node in refs.items():
+        try:
+            reports.append(ray.get(ref, timeout=timeout))
+        except Exception as error:
+            first = (str(error).strip().splitlines() or [""])[0]
+            name = node.get("NodeManagerAddress", node["NodeID"])
+            reports.append({"node": name, "error": f"cannot run a task ({type(error).__name__}: {first})"})
+    refusal = node_refusal(versions(), reports)
+    if refusal:
+        raise BackendUnavailable(refusal)
+    return len(nodes)
+
+
+def _ray_output(ray: Any, ref: Any, task: Any) -> RunOutput:
+    """The output of a finished Ray task, or a failed run where Ray could not run it (its retries spent)."""
+    try:
+        return ray.get(ref)  # type: ignore[no-any-return]
+    except Exception as error:
+        first = (str(error).strip().splitlines() or [""])[0]
+        return RunOutput(task.run_id, None, error=f"{type(error).__name__}: {first}")
+
+
 def _run_ray(
     next_task: Callable[[], Any | None], execute: Execute, address: str | None, progress: Progress
 ) -> Generator[RunOutput, None, None]:
@@ -212,25 +320,40 @@ def _run_ray(
         from ray.util.queue import Queue as RayQueue
     except ImportError as error:
         raise RuntimeError(ray_missing_message()) from error
+    first_task = next_task()
+    if first_task is None:  # every run is reused or another process's: no cluster to reach
+        return
+    from sb3_paramact import __version__
+
+    runtime_env = ray_runtime_env()
+    shipped = runtime_env["py_modules"][0]  # ray.init replaces it with the package's URI in the cluster
     started_here = not ray.is_initialized()
     if started_here:
         try:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
         except Exception as error:
             first = (str(error).strip().splitlines() or [""])[0]
             raise BackendUnavailable(
                 f"--ray-address {address or '(local)'}: Ray did not start ({type(error).__name__}: {first})"
             ) from error
     try:
+        nodes = check_ray_nodes(ray, runtime_env)
+        progress.message(f"Ray: {nodes} nodes run sb3-paramact {__version__} from {shipped}")
         sink = RayQueue(maxsize=10_000)
-        remote = ray.remote(num_cpus=1)(safe_execute)
-        pending = [remote.remote(execute, task, sink) for task in iter(next_task, None)]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1, timeout=REFRESH_SECONDS)
+        remote = ray.remote(num_cpus=1, runtime_env=runtime_env, max_retries=RAY_TASK_RETRIES)(safe_execute)
+        pending = {remote.remote(execute, first_task, sink): first_task}
+        # Claim only what the cluster can start now, so that other drivers on the folder take the rest.
+        while True:
+            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+            while len(pending) < cpus and (task := next_task()) is not None:
+                pending[remote.remote(execute, task, sink)] = task
+            if not pending:
+                break
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=REFRESH_SECONDS)
             _drain(sink, progress)
             progress.refresh()
             for ref in ready:
-                yield ray.get(ref)
+                yield _ray_output(ray, ref, pending.pop(ref))
     finally:
         if started_here:
             ray.shutdown()

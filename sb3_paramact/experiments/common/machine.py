@@ -23,12 +23,16 @@ VERSIONED_PACKAGES: tuple[str, ...] = (
 def library_versions() -> dict[str, str]:
     """Versions of Python, of the packages that decide a run's result (``"not installed"`` if absent), and of
     the heads' parameter layout (its rounding differs from one layout to the next)."""
+    import sb3_paramact
+
     versions = {"python": platform.python_version()}
     for name in VERSIONED_PACKAGES:
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = "not installed"
+    # The code that runs, which on a Ray node is the driver's copy (its runtime_env), not what pip installed there.
+    versions["sb3-paramact"] = sb3_paramact.__version__
     from sb3_paramact.heads.layers import ParamTanh  # here, as torch in machine_info: importing this module stays light
 
     versions["head-layout"] = str(ParamTanh._version)
