@@ -17,11 +17,12 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 import sb3_paramact
-from sb3_paramact.experiments.common.backends import NODE_PACKAGES, node_refusal, version_probe
+from sb3_paramact.experiments.common.backends import NODE_PACKAGES, _ray_output, node_refusal, version_probe
 
 #: 2 seeds x 2 variants of 300 steps, tested on 2 episodes of 60 steps (tests/test_compare.py's tiny grid).
 GRID = [
@@ -65,7 +66,7 @@ def processes() -> dict[int, tuple[int, str]]:
 def cluster_pids(marks: tuple[str, ...]) -> set[int]:
     """The processes of the cluster this test started (a command line naming its folder or port) and theirs."""
     every = processes()
-    ours = {pid for pid, (_, command) in every.items() if any(mark in command for mark in marks)}
+    ours = {pid for pid, (_, command) in every.items() if any(mark in f"{command} " for mark in marks)}
     while True:
         more = {pid for pid, (parent, _) in every.items() if parent in ours} - ours
         if not more:
@@ -118,7 +119,8 @@ def cluster() -> Iterator[Cluster]:
     env = {**os.environ, "RAY_AUTH_TOKEN_PATH": str(token), "RAY_USAGE_STATS_ENABLED": "0"}
     env.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
     cluster_env = {key: value for key, value in env.items() if key != "PYTHONPATH"}
-    marks = (str(folder), f":{port} ", f":{port}\n", f"--address=127.0.0.1:{port}", f"--gcs-address=127.0.0.1:{port}")
+    # Its folder, or its port after any address (Ray's client server names the node's own address, not 127.0.0.1).
+    marks = (str(folder), f":{port} ")
     ray_cli = [sys.executable, "-m", "ray.scripts.scripts"]
     start = [*ray_cli, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2"]
     start += ["--include-dashboard", "false", "--temp-dir", str(folder / "t"), "--disable-usage-stats"]
@@ -219,3 +221,15 @@ def test_a_node_without_the_packages_dependencies_is_refused_in_one_line() -> No
         "version on every node"
     )
     assert node_refusal(driver, [{**driver, "node": "10.0.0.9", "sb3-paramact-file": "/elsewhere"}]) is None
+
+
+def test_a_run_whose_ray_task_is_lost_fails_alone() -> None:
+    ray = pytest.importorskip("ray")
+
+    class Lost:
+        def get(self, ref: object) -> None:
+            raise ray.exceptions.WorkerCrashedError()
+
+    output = _ray_output(Lost(), object(), SimpleNamespace(run_id="Pendulum-v1__ddpg__param__seed0__0"))
+    assert output.run_id == "Pendulum-v1__ddpg__param__seed0__0" and output.record is None
+    assert output.error is not None and output.error.startswith("WorkerCrashedError: ")
