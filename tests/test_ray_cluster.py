@@ -24,15 +24,15 @@ import pytest
 import sb3_paramact
 from sb3_paramact.experiments.common.backends import NODE_PACKAGES, _ray_output, node_refusal, version_probe
 
-#: 2 seeds x 2 variants of 300 steps, tested on 2 episodes of 60 steps (tests/test_compare.py's tiny grid).
+#: 2 seeds x 2 variants of 200 steps, tested on 2 episodes of 30 steps (tests/test_compare.py's tiny grid).
 GRID = [
     "--seeds", "2",
     "--variants", "param", "classic",
-    "--n-timesteps", "300",
+    "--n-timesteps", "200",
     "--trials", "2",
     "--episodes", "1",
-    "--max-steps", "60",
-    "--eval-freq", "150",
+    "--max-steps", "30",
+    "--eval-freq", "100",
     "--eval-episodes", "1",
     "--set", "learning_starts=100",
     "--set", "policy_kwargs={net_arch: [8]}",
