@@ -233,3 +233,19 @@ def test_a_run_whose_ray_task_is_lost_fails_alone() -> None:
     output = _ray_output(Lost(), object(), SimpleNamespace(run_id="Pendulum-v1__ddpg__param__seed0__0"))
     assert output.run_id == "Pendulum-v1__ddpg__param__seed0__0" and output.record is None
     assert output.error is not None and output.error.startswith("WorkerCrashedError: ")
+
+
+def test_the_first_task_reports_a_node_where_the_package_does_not_import(tmp_path: Path) -> None:
+    cloudpickle = pytest.importorskip("ray.cloudpickle")
+    (tmp_path / "probe.pkl").write_bytes(cloudpickle.dumps(version_probe()))
+    node = "import sys, json, ray.cloudpickle as c; sys.modules['sb3_paramact'] = None; "
+    node += "print(json.dumps(c.loads(open('probe.pkl', 'rb').read())()))"
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    ran = subprocess.run([sys.executable, "-c", node], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    report = json.loads(ran.stdout)
+    refusal = node_refusal(version_probe()(), [report])
+    assert refusal == (
+        f"Ray node {report['node']} cannot import sb3_paramact (ModuleNotFoundError: import of sb3_paramact halted; "
+        "None in sys.modules); install the package's dependencies there (pip install -e '.[ray]')"
+    )

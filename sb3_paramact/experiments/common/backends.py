@@ -21,6 +21,7 @@ import signal
 import socket
 import sys
 import threading
+import time
 from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -290,9 +291,10 @@ def check_ray_nodes(ray: Any, runtime_env: dict[str, Any], timeout: float = NODE
         for node in nodes
     }
     reports = []
+    deadline = time.monotonic() + timeout
     for ref, node in refs.items():
         try:
-            reports.append(ray.get(ref, timeout=timeout))
+            reports.append(ray.get(ref, timeout=max(0.0, deadline - time.monotonic())))
         except Exception as error:
             first = (str(error).strip().splitlines() or [""])[0]
             name = node.get("NodeManagerAddress", node["NodeID"])
