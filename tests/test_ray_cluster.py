@@ -106,8 +106,8 @@ class Cluster:
 def cluster() -> Iterator[Cluster]:
     """A head node on 127.0.0.1 with 2 CPUs and its own token.
 
-    The cluster's processes see no ``PYTHONPATH``: its workers get this checkout's package only through the
-    backend's ``runtime_env``.
+    The cluster's own processes see no ``PYTHONPATH`` (Ray still hands each driver's ``sys.path`` to the
+    workers on the driver's machine).
     """
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
     if not Path("/proc/self/cmdline").exists():
@@ -144,12 +144,16 @@ def test_a_grid_survives_a_killed_worker_and_counts_each_run_once(cluster: Clust
     log = tmp_path / "stderr.txt"
     with log.open("w") as sink:  # a file, not a pipe: the progress lines never block the driver
         driver = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=sink)
-    killed = None
+    killed, most_claims = None, 0
     try:
         # Killing a worker at a chosen step cannot be timed from outside: kill one that is running a run once the
         # first record is written, while the other runs are in flight.
         deadline = time.time() + 150
-        while killed is None and time.time() < deadline and driver.poll() is None:
+        while time.time() < deadline and driver.poll() is None:
+            most_claims = max(most_claims, len(list((out / "claims").glob("*.lock"))))
+            if killed is not None:
+                time.sleep(0.1)
+                continue
             if list((out / "records").glob("*.json")) if (out / "records").is_dir() else []:
                 running = titled(TASK_TITLE, cluster_pids(cluster.marks))
                 if running:
@@ -164,7 +168,8 @@ def test_a_grid_survives_a_killed_worker_and_counts_each_run_once(cluster: Clust
     stderr = log.read_text()
     assert killed is not None, f"no worker was running a run after the first record:\n{stderr}"
     assert driver.returncode == 0, stderr
-    package = Path(sb3_paramact.__file__).resolve().parent  # shipped: the cluster itself has no PYTHONPATH
+    assert 1 <= most_claims <= 2, "the driver claims more runs than the cluster's 2 CPUs start"
+    package = Path(sb3_paramact.__file__).resolve().parent  # the folder the driver ships
     assert f"Ray: 1 nodes run sb3-paramact {sb3_paramact.__version__} from {package}" in stderr
 
     records = [json.loads(path.read_text()) for path in sorted((out / "records").glob("*.json"))]
