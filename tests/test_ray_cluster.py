@@ -130,6 +130,7 @@ def cluster() -> Iterator[Cluster]:
         yield Cluster(f"127.0.0.1:{port}", env, folder, marks)
     finally:
         stop_cluster(marks)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def titled(title: str, pids: set[int]) -> list[int]:
