@@ -16,6 +16,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -255,3 +256,44 @@ def test_the_first_task_reports_a_node_where_the_package_does_not_import(tmp_pat
         f"Ray node {report['node']} cannot import sb3_paramact (ModuleNotFoundError: import of sb3_paramact halted; "
         "None in sys.modules); install the package's dependencies there (pip install -e '.[ray]')"
     )
+
+
+OTHER_SB3 = """
+import os, sys
+from sb3_paramact.experiments.common import backends
+from sb3_paramact.experiments.compare.command import main
+
+real, driver = backends.version_probe, os.getpid()
+
+
+def other_sb3():
+    probe = real()
+
+    def versions():
+        report = probe()
+        if os.getpid() != driver:  # on the node only
+            report["stable-baselines3"] = "0.0.1"
+        return report
+
+    return versions
+
+
+backends.version_probe = other_sb3
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_compare_refuses_a_node_with_another_stable_baselines3_in_one_line(cluster: Cluster, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    argv = [*GRID, "--out", str(out), "--backend", "ray", "--ray-address", cluster.address]
+    ran = subprocess.run(
+        [sys.executable, "-c", OTHER_SB3, *argv], env=cluster.env, capture_output=True, text=True, timeout=150
+    )
+    assert ran.returncode == 2, ran.stderr
+    last = ran.stderr.strip().splitlines()[-1]
+    assert last.startswith("sb3-paramact compare: error: Ray node "), ran.stderr
+    assert last.endswith(
+        f" has stable-baselines3 0.0.1, this driver {metadata.version('stable-baselines3')}; install the same version "
+        "on every node"
+    )
+    assert not list(out.rglob("*.json")), "a refused cluster trained something"
