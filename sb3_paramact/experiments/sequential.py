@@ -20,7 +20,7 @@ import numpy as np
 from scipy import stats as scipy_stats
 from scipy.optimize import brentq
 
-from sb3_paramact.experiments.stats import welch_se_df
+from sb3_paramact.experiments.stats import welch_p_value, welch_se_df
 
 HELD = "held"
 HELD_SMALLER = "held, smaller than claimed"
@@ -107,6 +107,24 @@ def obrien_fleming_bounds(fractions: tuple[float, ...], level: float) -> tuple[f
     return tuple(bounds)
 
 
+def stagewise_p(fractions: Sequence[float], bounds: Sequence[float], k: int, z: float) -> float:
+    """The two-sided p of a z statistic ``z`` at look ``k`` (1-based) that allows for all the looks before it
+    (stage-wise ordering): the chance, with no difference, of leaving the boundaries at an earlier look or of
+    reaching look ``k`` with ``|Z_k| >= |z|``. It is at most the design's level exactly when ``|z|`` reaches the
+    last look's boundary.
+
+    :param fractions: Information fractions of the looks
+    :param bounds: The looks' two-sided z boundaries
+    """
+    if math.isnan(z) or not 1 <= k <= len(fractions):
+        return math.nan
+    state, p = _Continuation(0.0), 0.0
+    for t, c in zip(fractions[: k - 1], bounds[: k - 1]):
+        p += sum(state.exits(t, -c, c))
+        state.advance(t, -c, c)
+    return min(1.0, p + sum(state.exits(fractions[k - 1], -abs(z), abs(z))))
+
+
 @dataclass(frozen=True)
 class Design:
     """Looks after rounds of seeds: at ``first`` seeds per variant, then every ``round`` more, up to ``max_seeds``.
@@ -142,6 +160,20 @@ class Design:
     def nominal_levels(self) -> tuple[float, ...]:
         """Each look's nominal two-sided level: its interval has confidence one minus this."""
         return tuple(float(2 * scipy_stats.norm.sf(c)) for c in self.bounds)
+
+    @property
+    def fractions(self) -> tuple[float, ...]:
+        """Each look's information fraction (its seeds per variant over the maximum)."""
+        return tuple(n / self.max_seeds for n in self.looks)
+
+    def final_p(self, new: Sequence[float], base: Sequence[float], k: int) -> float:
+        """The stage-wise p (:func:`stagewise_p`) of the Welch test of the first ``n_k`` seeds of each side at
+        look ``k``: the Welch p turned into the z with the same two-sided p, so that it agrees with the look's
+        t interval (p at most the level of the look's boundary exactly when the interval excludes zero)."""
+        n = self.looks[k - 1]
+        welch = welch_p_value(np.asarray(new, np.float64)[:n], np.asarray(base, np.float64)[:n])
+        z = float(scipy_stats.norm.isf(welch / 2)) if not math.isnan(welch) else math.nan
+        return stagewise_p(self.fractions, self.bounds, k, z)
 
     def with_level(self, level: float) -> Design:
         return Design(self.first, self.round, self.max_seeds, level)

@@ -1,7 +1,8 @@
 """The claims the comparison tests: one primary measure, a direction and a size per env and pair, declared here.
 
-The report's verdicts and ``compare --until-decided`` both read this table, and nothing else: a claim's
-measure, size and looks are fixed before its seeds are run.
+The report's verdicts and ``compare --until-decided`` both read this table, and nothing else. A claim's
+measure, size and looks are fixed before the seeds its verdict rests on; ``declared`` and ``seen`` say when,
+and which seeds had run by then.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ class Claim:
     :param first: Seeds per variant at the first look
     :param round: Seeds per variant added between looks
     :param max_seeds: Seeds per variant at the last look
+    :param declared: When the claim was declared and on which grid
+    :param seen: Seeds per variant of that grid that had run when it was declared (seeds ``0`` to ``seen - 1``)
     """
 
     env_id: str
@@ -46,10 +49,14 @@ class Claim:
     first: int = 5
     round: int = 5
     max_seeds: int = 30
+    declared: str = ""
+    seen: int = 0
 
     def __post_init__(self) -> None:
-        if self.measure not in MEASURES or self.direction not in (1, -1) or not self.size > 0:
-            raise ValueError(f"a claim needs a measure of {list(MEASURES)}, direction +1 or -1, size > 0: {self}")
+        if self.measure not in MEASURES or self.direction not in (1, -1) or not self.size > 0 or self.seen < 0:
+            raise ValueError(
+                f"a claim needs a measure of {list(MEASURES)}, direction +1 or -1, size > 0, seen >= 0: {self}"
+            )
 
     @property
     def pair(self) -> str:
@@ -75,6 +82,8 @@ CLAIMS: tuple[Claim, ...] = (
         round(140.69 - 114.25, 2),
         "Hossny et al., Table 1: 140.69 (param) vs 114.25 (classic) mean episode reward",
         max_seeds=40,  # issue #28: up to 40 seeds per variant
+        declared="2026-12-17 (the maximum of 40 the same day) on `results/paper-lite`",
+        seen=5,  # seeds 0-4 of both heads were committed on 2026-12-14
     ),
     Claim(
         "BipedalWalker-v3",
@@ -85,6 +94,8 @@ CLAIMS: tuple[Claim, ...] = (
         round(167.60 - 125.27, 2),
         "Hossny et al., Table 1: 167.60 (param) vs 125.27 (classic) mean episode reward",
         max_seeds=5,  # issue #28: about an hour a run here; one look at the 5 committed seeds
+        declared="2026-12-17 on `results/paper-lite`",
+        seen=5,  # seeds 0-4 of both heads were committed on 2026-12-14/15
     ),
     Claim(
         "Pendulum-v1",
@@ -94,6 +105,8 @@ CLAIMS: tuple[Claim, ...] = (
         -1,
         0.0026,
         "Hossny et al.'s smoother actuation; measure and size declared in results/paper-pendulum-caps/DECLARED.md",
+        declared="2026-12-17 on `results/paper-pendulum-caps`, sized from classic's Sm at its first 5 seeds",
+        seen=5,  # seeds 0-4 of all four variants were committed on 2026-12-14
     ),
 )
 

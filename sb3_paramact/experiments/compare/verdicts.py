@@ -7,28 +7,31 @@ from dataclasses import asdict
 from typing import Any
 
 from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, MEASURES, Claim, claim_for
-from sb3_paramact.experiments.sequential import NOT_DECIDED, finished, looks_of
-from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed, welch_interval
+from sb3_paramact.experiments.sequential import NOT_DECIDED, Design, finished, looks_of, obrien_fleming_spending
+from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed
 
 #: Decimals of each measure's differences.
 DIGITS = {"seed_scores": 2, "seed_caps_sm": 4, "seed_mean_abs_delta": 4}
 
 RULE = (
-    "**Rule.** Each claim is declared in `sb3_paramact/experiments/compare/claims.py` before its seeds run: one "
-    "primary measure (one score per training seed), a direction and a size. Its verdict reads the interval of "
-    "the difference (first variant minus second, in the measure's units; a Welch t interval of the per-seed "
-    "scores): **held** when it excludes zero in the claimed direction (*held, smaller than claimed* when it "
-    "also excludes the claimed size; *held, at least the claimed size* when it lies beyond it), **not held** "
-    "when it excludes the claimed size, so that the claimed effect is ruled out at this budget (*not held, "
-    "the opposite direction* when it lies wholly on the other side of zero), **not decided** otherwise. The "
-    "interval is a repeated confidence interval over the claim's planned looks (after every round of seeds "
-    "per variant, up to its maximum): Lan-DeMets O'Brien-Fleming-type spending of the claim's level over the "
-    "looks gives each look's boundary, its interval has that boundary's nominal confidence, and the claim is "
-    "judged at the first look that decides. The report's claims share a family-wise level of "
-    f"{100 * FAMILY_LEVEL:g} % (Bonferroni: each claim gets the family's level divided by the number of claims), so "
-    "the chance that any verdict here is false is at most that level, half of it in each direction. Every "
-    "other test in the report is secondary: its Welch p is Holm-adjusted over all the secondary tests, and "
-    "no verdict is drawn from it."
+    "**Rule.** Each claim is declared in `sb3_paramact/experiments/compare/claims.py`, and its section below "
+    "says when and which seeds had run by then: one primary measure (one score per training seed), a "
+    "direction and a size. Its verdict reads the interval of the difference (first variant minus second, in "
+    "the measure's units; a Welch t interval of the per-seed scores): **held** when it excludes zero in the "
+    "claimed direction (*held, smaller than claimed* when it also excludes the claimed size; *held, at least "
+    "the claimed size* when it lies beyond it), **not held** when it excludes the claimed size, so that the "
+    "claimed effect is ruled out at this budget (*not held, the opposite direction* when it lies wholly on "
+    "the other side of zero), **not decided** otherwise. The interval is a repeated confidence interval over "
+    "the claim's planned looks (after every round of seeds per variant, up to its maximum): Lan-DeMets "
+    "O'Brien-Fleming-type spending of the claim's two-sided level (the whole level inside the spending "
+    "function, not half of it per side) over the looks gives each look's boundary, its interval has that "
+    "boundary's nominal confidence, and the claim is judged at the first look that decides. The report's "
+    f"claims share a family-wise level of {100 * FAMILY_LEVEL:g} % (Bonferroni: each claim gets the family's "
+    "level divided by the number of claims), so the chance that any verdict here is false is at most that "
+    "level, half of it in each direction. Every other test in the report is secondary: its Welch p is "
+    "Holm-adjusted over all the secondary tests, and no verdict is drawn from it. Where a single figure helps, "
+    "a claim's section gives the final test that allows for all the looks: its stage-wise p against the "
+    "claim's level."
 )
 
 
@@ -40,6 +43,12 @@ def _claims(summaries: dict[str, dict[str, Any]]) -> list[tuple[str, Claim]]:
             if claim is not None:
                 found.append((env, claim))
     return found
+
+
+def seen_spent(claim: Claim, design: Design) -> float:
+    """The share of the claim's level spent by its looks at the seeds that had run when it was declared."""
+    seen = [n for n in design.looks if n <= claim.seen]
+    return obrien_fleming_spending(seen[-1] / design.max_seeds, design.level) if seen else 0.0
 
 
 def judge(summaries: dict[str, dict[str, Any]]) -> None:
@@ -63,7 +72,11 @@ def judge(summaries: dict[str, dict[str, Any]]) -> None:
             "verdict": looks[-1].verdict if looks else NOT_DECIDED,
             "finished": finished(design, looks),
             "detectable_difference": detectable_difference(new, base),
-            "plain_interval": dict(zip(("difference", "low", "high"), welch_interval(new, base)), n=len(new)),
+            "final_test": {
+                "n": looks[-1].n if looks else 0,
+                "p": design.final_p(new, base, len(looks)) if looks else math.nan,
+            },
+            "seen_spent": seen_spent(claim, design),
             "pooled_sd": list(sd),
             "seeds_needed": [seeds_needed(s, claim.size) if not math.isnan(s) else math.nan for s in sd],
             "plan": plan,
@@ -82,6 +95,31 @@ def judge(summaries: dict[str, dict[str, Any]]) -> None:
 
 def _num(value: float, digits: int) -> str:
     return "n/a" if value is None or math.isnan(value) else f"{value:+.{digits}f}"
+
+
+def _p(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.2g}" if value < 0.001 else f"{value:.3f}"
+
+
+def _declared_line(entry: dict[str, Any]) -> str:
+    """When the claim was declared, which seeds had run, and how much of its level their looks spend."""
+    seen, looks, level = entry["seen"], entry["planned_looks"], entry["level"]
+    when = f"- Declared {entry['declared']}" if entry["declared"] else "- Declared"
+    if not seen:
+        return f"{when}, before its seeds ran."
+    ran = f"{when}, after seeds 0-{seen - 1} of each variant had run"
+    if seen >= looks[-1]:
+        return (
+            f"{ran}: its only look rests on those seeds and spends the whole {level:.4g}. Its size comes "
+            "from its source, not from them."
+        )
+    covered = [n for n in looks if n <= seen]
+    if not covered:
+        return f"{ran}, before its first look at {looks[0]}."
+    return (
+        f"{ran}. The looks at those seeds spend {entry['seen_spent']:.2g} of the claim's {level:.4g} (the "
+        f"spending function at {covered[-1]}/{looks[-1]} of the information): they could not have decided it."
+    )
 
 
 def _confidence(level: float) -> str:
@@ -150,12 +188,14 @@ def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
             interval, decision = "", "stopped before" if entry["finished"] else "not reached"
         lines.append(f"| {k + 1} | {n} | {bound:.3f} | {_confidence(nominal)} | {interval} | {decision} |")
     sd, sd_low, sd_high = entry["pooled_sd"]
-    needed, plain = entry["seeds_needed"], entry["plain_interval"]
+    needed, final = entry["seeds_needed"], entry["final_test"]
+    lines += ["", _declared_line(entry)]
+    if final["n"]:
+        lines.append(
+            f"- The final test, allowing for all the looks (stage-wise p of the Welch test at {final['n']} seeds "
+            f"per variant): p = {_p(final['p'])} against the claim's level {entry['level']:.4g}."
+        )
     lines += [
-        "",
-        f"- The plain 95 % Welch interval at all {plain['n']} seeds per variant, for reading only (the verdict "
-        f"rests on the looks above): {_num(plain['difference'], digits)} [{_num(plain['low'], digits)}, "
-        f"{_num(plain['high'], digits)}].",
         f"- These seeds detect (80 % power, a two-sided 5 % Welch test, exact: noncentral t) a difference of "
         f"{_num(entry['detectable_difference'], digits).lstrip('+')} or more. Seed-to-seed sd (pooled) "
         f"{sd:.{digits}f} [95 % CI {sd_low:.{digits}f}, {sd_high:.{digits}f}]: a fixed-size test "
