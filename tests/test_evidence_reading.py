@@ -9,6 +9,7 @@ import pytest
 from sb3_paramact.experiments.compare.claims import CLAIMS
 from sb3_paramact.experiments.compare.report import _pair
 from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
+from sb3_paramact.experiments.level_gap import PAPER_LUNAR, level_gap_tables, seed_scores
 from sb3_paramact.experiments.sequential import Design, looks_of, obrien_fleming_spending, stagewise_p
 from sb3_paramact.experiments.stats import welch_p_value
 
@@ -80,3 +81,40 @@ def test_the_stagewise_p_counts_the_earlier_looks_spending() -> None:
     assert stagewise_p(design.fractions, design.bounds, 4, 0.0) == pytest.approx(1.0, abs=1e-4)
     assert stagewise_p(design.fractions, design.bounds, 4, 50.0) == pytest.approx(spent, rel=1e-6)
     assert math.isnan(stagewise_p(design.fractions, design.bounds, 4, math.nan))
+
+
+def _record(variant: str, seed: int, curve: list[float], test: list[float], budget: int = 200) -> dict[str, Any]:
+    steps = np.linspace(0, budget, len(curve)).astype(int)
+    return {
+        "run_id": f"{variant}{seed}",
+        "config": {"env_id": LUNAR, "variant": variant, "seed": seed, "n_timesteps": budget},
+        "curve": [{"timestep": int(t), "mean": m, "std": 0.0} for t, m in zip(steps, curve)],
+        "episodes": [{"reward": r} for r in test],
+    }
+
+
+def test_the_level_gap_reads_the_final_and_the_best_checkpoint_of_each_seed() -> None:
+    records = [_record("param", 1, [0, 90, 50], [80, 100]), _record("param", 0, [0, 70, 60], [40, 60])]
+    records.append(_record("classic", 0, [0, 10, 20], [30]))
+    scores = seed_scores(records, LUNAR, "param")
+    assert scores.seeds == (0, 1)
+    assert list(scores.final) == [60, 50] and list(scores.best_selection) == [70, 90]
+    assert list(scores.best_test) == [50, 90]
+    with pytest.raises(ValueError, match="no record of variant 'mlp'"):
+        seed_scores(records, LUNAR, "mlp")
+    with pytest.raises(ValueError, match="not at n_timesteps"):
+        short = _record("param", 0, [0, 1], [1], budget=100) | {"config": records[0]["config"]}  # stops at 100 of 200
+        seed_scores([short], LUNAR, "param")
+
+
+def test_the_level_gap_tables_of_the_docs_are_the_committed_records() -> None:
+    from pathlib import Path
+
+    from sb3_paramact.experiments.common.records import open_compare_store
+
+    root = Path(__file__).resolve().parents[1]
+    records = open_compare_store(root / "results" / "paper-lite").records()
+    tables = level_gap_tables(records, LUNAR, PAPER_LUNAR)
+    assert "| classic | 40 |" in tables[2] and "| param | 40 |" in tables[3]
+    doc = (root / "docs" / "evidence.md").read_text(encoding="utf-8")
+    assert "\n".join(tables) in doc and "python benchmarks/level_gap.py" in doc
