@@ -18,8 +18,8 @@ class Preset:
     :param seeds: Training seeds, one model per variant and seed
     :param n_timesteps: Training budget; None takes the registry's budget of each env
     :param eval_episodes: Episodes per evaluation during training (compare) or adaptation (adapt)
-    :param max_steps: Cap on each evaluation and test episode; None: 500 in ``compare`` (the paper's test
-        protocol), the env's time limit in ``adapt`` (1000 for an env without one)
+    :param max_steps: Cap on each evaluation and test episode; None: 500 in ``compare`` (the project's
+        test protocol, modelled on the paper's), the env's time limit in ``adapt`` (1000 for an env without one)
     :param train_episode_steps: Cap on each *training* episode, a time limit (SB3 bootstraps through the
         cut, it is not a terminal state); None: the env's own limit. The paper trains with 200-step episodes.
     :param engine: What trains the runs (``compare``): ``"sb3"``, SB3's ``learn`` one seed at a time, or
