@@ -5,12 +5,22 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from sb3_paramact.experiments.compare.claims import CLAIMS
 from sb3_paramact.experiments.compare.report import _pair
 from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
 from sb3_paramact.experiments.level_gap import PAPER_LUNAR, level_gap_tables, seed_scores
-from sb3_paramact.experiments.sequential import Design, looks_of, obrien_fleming_spending, stagewise_p
+from sb3_paramact.experiments.sequential import (
+    Design,
+    looks_of,
+    obrien_fleming_spending,
+    one_sided_obrien_fleming_bounds,
+    planned_max_seeds,
+    sd_upper_bound,
+    simulate_verdicts,
+    stagewise_p,
+)
 from sb3_paramact.experiments.stats import welch_p_value
 
 LUNAR, BIPED = "LunarLanderContinuous-v3", "BipedalWalker-v3"
@@ -118,3 +128,67 @@ def test_the_level_gap_tables_of_the_docs_are_the_committed_records() -> None:
     assert "| classic | 40 |" in tables[2] and "| param | 40 |" in tables[3]
     doc = (root / "docs" / "evidence.md").read_text(encoding="utf-8")
     assert "\n".join(tables) in doc and "python benchmarks/level_gap.py" in doc
+
+
+PUBLISHED_OBF = (4.877, 3.357, 2.680, 2.290, 2.031)  # Lan-DeMets OBF, 5 equal looks, one-sided 0.025
+
+
+def test_the_boundaries_match_the_published_lan_demets_obrien_fleming_values() -> None:
+    fractions = (0.2, 0.4, 0.6, 0.8, 1.0)
+    assert [round(c, 3) for c in one_sided_obrien_fleming_bounds(fractions, 0.025)] == list(PUBLISHED_OBF)
+    per_side = Design(5, 5, 25, 0.05, sides="per-side")  # half the two-sided 0.05 on each side
+    assert [round(c, 3) for c in per_side.bounds] == list(PUBLISHED_OBF)
+    two_sided = Design(5, 5, 25, 0.05)  # the default: the whole 0.05 inside the spending function
+    assert [round(c, 3) for c in two_sided.bounds] == [4.383, 3.100, 2.553, 2.254, 2.063]  # other numbers
+    assert two_sided.sides == "two-sided" and all(c.sides == "two-sided" and not c.paired for c in CLAIMS)
+    with pytest.raises(ValueError, match="sides must be one of"):
+        Design(5, 5, 25, 0.05, sides="one-sided")
+
+
+SIM = 4000  # simulated grids per case
+
+
+def test_planning_the_maximum_on_the_sds_upper_bound_keeps_the_power() -> None:
+    sd, size, rng = 45.0, 26.44, np.random.default_rng(47)
+    pilots = rng.normal(0, sd, (SIM, 2, 5)).std(axis=2, ddof=1)
+    pooled = np.sqrt((pilots**2).mean(axis=1))  # 8 degrees of freedom
+    upper = np.array([sd_upper_bound(s, 8, 0.9) for s in pooled])
+    assert np.mean(upper >= sd) == pytest.approx(0.9, abs=0.02) and np.mean(pooled >= sd) < 0.55
+    design = Design(5, 5, 40, 0.025)
+    pilot = 35.0  # a typical 5-seed pilot below the true sd
+    on_point = planned_max_seeds(design, size, pilot)
+    on_upper = planned_max_seeds(design, size, sd_upper_bound(pilot, 8, 0.9))
+    assert on_upper > on_point
+    for max_seeds, enough in ((on_point, False), (on_upper, True)):
+        planned = design.with_max(max_seeds)
+        new, base = rng.normal(size, sd, (SIM, max_seeds)), rng.normal(0, sd, (SIM, max_seeds))
+        codes = simulate_verdicts(planned, 1, size, new, base)
+        power = np.mean(codes == 1)
+        assert (power >= 0.8 - 0.02) == enough, (max_seeds, power)
+
+
+def _pairs(rng: np.random.Generator, shift: float, sd: float, r: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    shared = rng.normal(0, sd * math.sqrt(r), (SIM, n))  # the environment seeds a pair shares
+    own = sd * math.sqrt(1 - r)
+    return shift + shared + rng.normal(0, own, (SIM, n)), shared + rng.normal(0, own, (SIM, n))
+
+
+def test_a_paired_claim_keeps_its_error_and_gains_power_on_correlated_seeds() -> None:
+    sd, size, r, rng = 45.0, 26.44, 0.35, np.random.default_rng(35)
+    paired, welch = Design(5, 5, 40, 0.025, paired=True), Design(5, 5, 40, 0.025)
+    tolerance = 3 * math.sqrt(0.0125 * 0.9875 / SIM)
+    null = _pairs(rng, 0.0, sd, r, 40)
+    assert np.mean(simulate_verdicts(paired, 1, size, *null) == 1) <= paired.level / 2 + tolerance
+    alternative = _pairs(rng, size, sd, r, 40)
+    paired_power = np.mean(simulate_verdicts(paired, 1, size, *alternative) == 1)
+    welch_power = np.mean(simulate_verdicts(welch, 1, size, *alternative) == 1)
+    assert paired_power > welch_power + 0.05
+    planned = paired.plan(size, sd * math.sqrt(2 * (1 - r)))["held_at_size"]  # the differences' sd
+    assert paired_power == pytest.approx(planned, abs=0.04)
+    # The looks and the vectorised simulation read a paired claim alike.
+    a, b = alternative[0][0], alternative[1][0]
+    look = looks_of(paired, 1, size, a, b)[-1]
+    d = a[: look.n] - b[: look.n]
+    assert look.difference == pytest.approx(d.mean()) and look.high - look.low == pytest.approx(
+        2 * stats.t.isf((1 - look.confidence) / 2, look.n - 1) * d.std(ddof=1) / math.sqrt(look.n)
+    )

@@ -94,15 +94,43 @@ def _exit_probabilities(
     return np.array(below), np.array(above)
 
 
-@lru_cache(maxsize=64)
-def obrien_fleming_bounds(fractions: tuple[float, ...], level: float) -> tuple[float, ...]:
-    """The two-sided z boundaries of the looks at information ``fractions`` (the last 1) spending ``level``."""
+#: The spending conventions of a two-sided design: ``"two-sided"`` spends the whole level inside the
+#: spending function (the boundary's two-sided exit probability follows it); ``"per-side"`` spends half the
+#: level on each side, each by the one-sided spending function at ``level / 2`` (as rpact, gsDesign and EAST).
+SIDES = ("two-sided", "per-side")
+#: A lower boundary far enough out to stand for none (one-sided designs).
+_NO_LOWER = -12.0
+
+
+@lru_cache(maxsize=256)
+def obrien_fleming_bounds(fractions: tuple[float, ...], level: float, sides: str = "two-sided") -> tuple[float, ...]:
+    """The symmetric two-sided z boundaries of the looks at information ``fractions`` (the last 1) of a
+    two-sided ``level`` design, spent by the convention ``sides`` (:data:`SIDES`)."""
+    if sides not in SIDES:
+        raise ValueError(f"sides must be one of {SIDES}, not {sides!r}")
     state, bounds, spent = _Continuation(0.0), [], 0.0
     for t in fractions:
-        target = obrien_fleming_spending(t, level) - spent
-        bound = brentq(lambda c: sum(state.exits(t, -c, c)) - target, 0.1, 40.0, xtol=1e-10)  # noqa: B023
+        if sides == "two-sided":
+            target = obrien_fleming_spending(t, level) - spent
+            bound = brentq(lambda c: sum(state.exits(t, -c, c)) - target, 0.1, 40.0, xtol=1e-10)  # noqa: B023
+        else:
+            target = obrien_fleming_spending(t, level / 2) - spent
+            bound = brentq(lambda c: state.exits(t, -c, c)[1] - target, 0.1, 40.0, xtol=1e-10)  # noqa: B023
         bounds.append(float(bound))
         state.advance(t, -bound, bound)
+        spent += target
+    return tuple(bounds)
+
+
+def one_sided_obrien_fleming_bounds(fractions: Sequence[float], alpha: float) -> tuple[float, ...]:
+    """The upper z boundaries of a one-sided ``alpha`` design with Lan-DeMets O'Brien-Fleming spending
+    ``2 - 2 Phi(z_{alpha/2} / sqrt(t))`` and no lower boundary: the values rpact, gsDesign and EAST publish."""
+    state, bounds, spent = _Continuation(0.0), [], 0.0
+    for t in fractions:
+        target = obrien_fleming_spending(t, alpha) - spent
+        bound = brentq(lambda c: state.exits(t, _NO_LOWER, c)[1] - target, 0.1, 11.0, xtol=1e-10)  # noqa: B023
+        bounds.append(float(bound))
+        state.advance(t, _NO_LOWER, bound)
         spent += target
     return tuple(bounds)
 
@@ -134,16 +162,24 @@ class Design:
     :param max_seeds: Seeds per variant at the last look
     :param level: Two-sided level of the repeated intervals over all looks (each false verdict, held or
         not held, has probability at most half of it)
+    :param sides: The spending convention (:data:`SIDES`): the whole level inside the spending function
+        (``"two-sided"``, the default) or half of it per side (``"per-side"``)
+    :param paired: Seed ``i`` of both variants forms a pair (they share their environment seeds): each
+        look's interval is the paired t interval of the per-seed differences; declared with the claim
     """
 
     first: int
     round: int
     max_seeds: int
     level: float = 0.05
+    sides: str = "two-sided"
+    paired: bool = False
 
     def __post_init__(self) -> None:
         if self.first < 2 or self.round < 1 or self.max_seeds < self.first or not 0 < self.level < 1:
             raise ValueError(f"a design needs first >= 2, round >= 1, max_seeds >= first, 0 < level < 1: {self}")
+        if self.sides not in SIDES:
+            raise ValueError(f"a design's sides must be one of {SIDES}, not {self.sides!r}")
 
     @property
     def looks(self) -> tuple[int, ...]:
@@ -154,7 +190,7 @@ class Design:
     @property
     def bounds(self) -> tuple[float, ...]:
         """Each look's two-sided z boundary."""
-        return obrien_fleming_bounds(tuple(n / self.max_seeds for n in self.looks), self.level)
+        return obrien_fleming_bounds(self.fractions, self.level, self.sides)
 
     @property
     def nominal_levels(self) -> tuple[float, ...]:
@@ -171,19 +207,27 @@ class Design:
         look ``k``: the Welch p turned into the z with the same two-sided p, so that it agrees with the look's
         t interval (p at most the level of the look's boundary exactly when the interval excludes zero)."""
         n = self.looks[k - 1]
-        welch = welch_p_value(np.asarray(new, np.float64)[:n], np.asarray(base, np.float64)[:n])
-        z = float(scipy_stats.norm.isf(welch / 2)) if not math.isnan(welch) else math.nan
+        a, b = np.asarray(new, np.float64)[:n], np.asarray(base, np.float64)[:n]
+        p = _paired_p(a, b) if self.paired else welch_p_value(a, b)
+        z = float(scipy_stats.norm.isf(p / 2)) if not math.isnan(p) else math.nan
         return stagewise_p(self.fractions, self.bounds, k, z)
 
     def with_level(self, level: float) -> Design:
-        return Design(self.first, self.round, self.max_seeds, level)
+        return Design(self.first, self.round, self.max_seeds, level, self.sides, self.paired)
+
+    def with_max(self, max_seeds: int) -> Design:
+        return Design(self.first, self.round, max_seeds, self.level, self.sides, self.paired)
 
     def plan(self, size: float, sd: float) -> dict[str, float]:
         """The design's chances (normal theory, sd known) of each verdict when the true difference is the
         claimed ``size`` and when it is zero: ``held_at_size`` is its power, ``not_held_at_zero`` its power
-        to rule the claim out, the two others its false-verdict rates."""
-        fractions = [n / self.max_seeds for n in self.looks]
-        theta = size / (sd * math.sqrt(2 / self.max_seeds))  # z drift at the last look
+        to rule the claim out, the two others its false-verdict rates.
+
+        :param sd: The seed-to-seed sd of each variant's scores; of the per-seed differences when paired
+        """
+        fractions = self.fractions
+        se = sd * math.sqrt((1 if self.paired else 2) / self.max_seeds)
+        theta = size / se  # z drift at the last look
         upper = list(self.bounds)
         lower = [theta * math.sqrt(t) - c for t, c in zip(fractions, upper)]  # the interval's far end below size
         plan = {}
@@ -215,6 +259,26 @@ def interval_at(new: np.ndarray, base: np.ndarray, level: float) -> tuple[float,
     return difference, difference - half, difference + half
 
 
+def _paired_p(new: np.ndarray, base: np.ndarray) -> float:
+    """Two-sided p of the paired t test of ``new - base`` (NaN below two pairs)."""
+    d = new - base
+    if d.size < 2:
+        return math.nan
+    if np.ptp(d) == 0:
+        return 1.0 if d[0] == 0 else 0.0
+    return float(scipy_stats.ttest_1samp(d, 0.0).pvalue)
+
+
+def paired_interval_at(new: np.ndarray, base: np.ndarray, level: float) -> tuple[float, float, float]:
+    """``(difference, low, high)``: the paired t interval of ``mean(new - base)`` at two-sided ``level``."""
+    d = new - base
+    difference = float(d.mean())
+    if d.size < 2:
+        return difference, math.nan, math.nan
+    half = float(scipy_stats.t.isf(level / 2, d.size - 1)) * float(d.std(ddof=1)) / math.sqrt(d.size)
+    return difference, difference - half, difference + half
+
+
 def looks_of(design: Design, direction: int, size: float, new: Sequence[float], base: Sequence[float]) -> list[Look]:
     """The looks the scores reach (the first ``n`` seeds of each side at each planned ``n``), up to the
     first that decides.
@@ -227,7 +291,8 @@ def looks_of(design: Design, direction: int, size: float, new: Sequence[float], 
     for n, nominal in zip(design.looks, design.nominal_levels):
         if min(a.size, b.size) < n:
             break
-        difference, low, high = interval_at(a[:n], b[:n], nominal)
+        at = paired_interval_at if design.paired else interval_at
+        difference, low, high = at(a[:n], b[:n], nominal)
         looks.append(Look(n, 1 - nominal, difference, low, high, verdict(low, high, direction, size)))
         if looks[-1].verdict != NOT_DECIDED:
             break
@@ -253,12 +318,48 @@ def simulate_verdicts(design: Design, direction: int, size: float, new: np.ndarr
     final = np.zeros(len(new), dtype=np.int8)
     for n, nominal in zip(design.looks, design.nominal_levels):
         a, b = new[:, :n], base[:, :n]
-        va, vb = a.var(axis=1, ddof=1) / n, b.var(axis=1, ddof=1) / n
-        df = (va + vb) ** 2 / ((va**2 + vb**2) / (n - 1))
-        half = scipy_stats.t.isf(nominal / 2, df) * np.sqrt(va + vb)
+        if design.paired:
+            df, se = n - 1, (a - b).std(axis=1, ddof=1) / math.sqrt(n)
+        else:
+            va, vb = a.var(axis=1, ddof=1) / n, b.var(axis=1, ddof=1) / n
+            df, se = (va + vb) ** 2 / ((va**2 + vb**2) / (n - 1)), np.sqrt(va + vb)
+        half = scipy_stats.t.isf(nominal / 2, df) * se
         toward = direction * (a.mean(axis=1) - b.mean(axis=1))  # the difference in the claimed direction
         near, far = toward - half, toward + half
         open_ = final == 0
         final[open_ & (near > 0)] = 1
         final[open_ & (near <= 0) & (far < size)] = 2
     return final
+
+
+def sd_upper_bound(sd: float, df: int, confidence: float = 0.9) -> float:
+    """The one-sided upper ``confidence`` bound of a standard deviation ``sd`` estimated with ``df`` degrees
+    of freedom (chi-square)."""
+    if df < 1 or not 0 < confidence < 1:
+        raise ValueError(f"an sd bound needs df >= 1 and 0 < confidence < 1, not df={df}, confidence={confidence}")
+    return sd * math.sqrt(df / scipy_stats.chi2.ppf(1 - confidence, df))
+
+
+def planned_max_seeds(design: Design, size: float, sd: float, power: float = 0.8, limit: int = 400) -> int:
+    """The smallest maximum (``first`` plus whole rounds) at which ``design`` has ``power`` for ``size``
+    (normal theory, :meth:`Design.plan`) when the seed sd is ``sd``: give an upper confidence bound of the
+    pilot's sd (:func:`sd_upper_bound`), not its estimate, so that the power holds for all but the bound's
+    tail of true sds.
+
+    :raises ValueError: if even ``limit`` seeds per variant fall short
+    """
+
+    def enough(rounds: int) -> bool:
+        return design.with_max(design.first + rounds * design.round).plan(size, sd)["held_at_size"] >= power
+
+    most = (limit - design.first) // design.round
+    high = 1
+    while not enough(high):  # double the rounds until the power is there
+        if high >= most:
+            raise ValueError(f"the design needs more than {limit} seeds per variant for size {size} at sd {sd}")
+        high = min(2 * high, most)
+    low = high // 2 + 1 if high > 1 else 0
+    while low < high:  # the answer lies in [low, high]
+        mid = (low + high) // 2
+        low, high = (low, mid) if enough(mid) else (mid + 1, high)
+    return design.first + low * design.round

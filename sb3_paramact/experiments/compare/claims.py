@@ -37,6 +37,8 @@ class Claim:
     :param max_seeds: Seeds per variant at the last look
     :param declared: When the claim was declared and on which grid
     :param seen: Seeds per variant of that grid that had run when it was declared (seeds ``0`` to ``seen - 1``)
+    :param sides: The spending convention of its looks (:data:`~sb3_paramact.experiments.sequential.SIDES`)
+    :param paired: Whether its looks pair seed ``i`` of both variants (paired t intervals), declared with it
     """
 
     env_id: str
@@ -51,6 +53,8 @@ class Claim:
     max_seeds: int = 30
     declared: str = ""
     seen: int = 0
+    sides: str = "two-sided"
+    paired: bool = False
 
     def __post_init__(self) -> None:
         if self.measure not in MEASURES or self.direction not in (1, -1) or not self.size > 0 or self.seen < 0:
@@ -69,7 +73,7 @@ class Claim:
 
     def design(self, level: float) -> Design:
         """The claim's looks at two-sided ``level`` (its share of the family's)."""
-        return Design(self.first, self.round, self.max_seeds, level)
+        return Design(self.first, self.round, self.max_seeds, level, self.sides, self.paired)
 
 
 CLAIMS: tuple[Claim, ...] = (

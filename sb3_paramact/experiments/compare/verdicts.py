@@ -6,6 +6,8 @@ import math
 from dataclasses import asdict
 from typing import Any
 
+import numpy as np
+
 from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, MEASURES, Claim, claim_for
 from sb3_paramact.experiments.sequential import NOT_DECIDED, Design, finished, looks_of, obrien_fleming_spending
 from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed
@@ -45,6 +47,12 @@ def _claims(summaries: dict[str, dict[str, Any]]) -> list[tuple[str, Claim]]:
     return found
 
 
+def _paired_sd(new: list[float], base: list[float]) -> float:
+    """The sd of the per-seed differences of a paired claim (NaN below two pairs)."""
+    n = min(len(new), len(base))
+    return float(np.std(np.subtract(new[:n], base[:n]), ddof=1)) if n >= 2 else math.nan
+
+
 def seen_spent(claim: Claim, design: Design) -> float:
     """The share of the claim's level spent by its looks at the seeds that had run when it was declared."""
     seen = [n for n in design.looks if n <= claim.seen]
@@ -61,7 +69,8 @@ def judge(summaries: dict[str, dict[str, Any]]) -> None:
         design = claim.design(FAMILY_LEVEL / len(found))
         looks = looks_of(design, claim.direction, claim.size, new, base)
         sd = pooled_sd_interval(new, base)
-        plan = design.plan(claim.size, sd[0]) if sd[0] > 0 else None
+        plan_sd = _paired_sd(new, base) if design.paired else sd[0]
+        plan = design.plan(claim.size, plan_sd) if plan_sd > 0 else None
         summaries[env].setdefault("claims", {})[claim.pair] = {
             **asdict(claim),
             "level": design.level,
@@ -80,6 +89,7 @@ def judge(summaries: dict[str, dict[str, Any]]) -> None:
             "pooled_sd": list(sd),
             "seeds_needed": [seeds_needed(s, claim.size) if not math.isnan(s) else math.nan for s in sd],
             "plan": plan,
+            "plan_sd": plan_sd,
         }
         summaries[env]["comparisons"][claim.pair][claim.measure]["role"] = "primary"
     secondary = [
@@ -205,9 +215,10 @@ def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
         else "- Too few seeds for a spread.",
     ]
     plan = entry["plan"]
+    at = f"the paired differences' sd {entry['plan_sd']:.{digits}f}" if entry["paired"] else "that sd"
     if plan:
         lines.append(
-            f"- The design's plan at that sd (normal theory): P(held) {plan['held_at_size']:.2f} if the true "
+            f"- The design's plan at {at} (normal theory): P(held) {plan['held_at_size']:.2f} if the true "
             f"difference is the claimed one, P(not held) {plan['not_held_at_zero']:.2f} if it is zero; false "
             f"verdicts {plan['not_held_at_size']:.3f} and {plan['held_at_zero']:.3f}."
         )
