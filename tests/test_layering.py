@@ -23,8 +23,9 @@ _MODULE_STRING = re.compile(r"^sb3_paramact((?:\.[A-Za-z_]\w*)+)(?::\w+)?$")
 #: ``_moved`` maps the 0.1.0/0.2.0 module paths to today's by string, for old files: it imports them only when an
 #: old path is imported.
 STRINGS_NOT_IMPORTS = {"_moved"}
-#: Parts that import the package root: it registers the policy names, which loading a file needs.
-IMPORT_THE_ROOT = {"export", "cli"}
+#: Parts that import the package root: it registers the policy names, which loading a file needs, and holds the
+#: version that a run's record and a Ray node's check name (``experiments``).
+IMPORT_THE_ROOT = {"export", "experiments", "cli"}
 
 
 def _part(path: Path) -> str:
