@@ -10,10 +10,11 @@ with the same arguments::
 
 (also ``python -m sb3_paramact.zoo.command train ...``). Everything else is rl-zoo3's: options, log folders
 (``logs/caps_td3/...``), ``-params`` overrides, ``--optimize`` (each CAPS algorithm searches its base algorithm's
-space, with the head's: :mod:`sb3_paramact.zoo.tuning`). The policy names are registered by importing this package,
-so ``--gym-packages sb3_paramact`` is not needed here. Needs the ``zoo`` extra. The packaged YAML files
-cover ``caps_td3`` and ``caps_ddpg``; ``caps_sac`` and ``caps_tqc`` take a ``--conf-file`` of your own
-(rl-zoo3's SAC/TQC entries plus the ``caps_*`` keys).
+space, with the head's: :mod:`sb3_paramact.zoo.tuning`), ``--track`` and its ``--wandb-*`` options (Weights &
+Biases: ``pip install wandb``; without it, one line naming that command). The policy names are registered by
+importing this package, so ``--gym-packages sb3_paramact`` is not needed here. Needs the ``zoo`` extra. The
+packaged YAML files cover ``caps_td3`` and ``caps_ddpg``; ``caps_sac`` and ``caps_tqc`` take a ``--conf-file`` of
+your own (rl-zoo3's SAC/TQC entries plus the ``caps_*`` keys).
 """
 
 from __future__ import annotations
@@ -77,6 +78,12 @@ def main(argv: list[str] | None = None) -> int:
     sys.argv = [f"rl_zoo3.{command}", *rest]  # rl-zoo3's commands parse sys.argv themselves
     try:
         run()
+    except ImportError as error:
+        if not isinstance(error.__cause__, ModuleNotFoundError):
+            raise
+        # rl-zoo3 re-raises a missing optional package with its pip line (--track: "pip install wandb").
+        print(f"{_PROG}: error: {error}", file=sys.stderr)
+        return 2
     finally:
         sys.argv = saved_argv
     return 0
