@@ -20,6 +20,7 @@ EXTRA_OF_MODULE: dict[str, str] = {
     "onnxscript": "export",
     "onnxruntime": "export",
     "sb3_contrib": "contrib",
+    "mlflow": "tracking",
 }
 """Top-level module -> the extra of ``pyproject.toml`` that installs it (scipy: also ``zoo``; tensorboard, matplotlib
 and Box2D: also ``experiments``)."""

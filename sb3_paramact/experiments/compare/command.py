@@ -107,7 +107,31 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the report even where it holds fewer runs than the one it replaces (without it, such a "
         "report is refused and the runs it would leave out are named)",
     )
+    parser.add_argument(
+        "--track",
+        type=track_value,
+        metavar="mlflow[:URI]|wandb[:PROJECT]",
+        help="log each finished run's record to MLflow (URI: a tracking URI, default MLflow's own) or Weights & "
+        "Biases (PROJECT, default the --out folder's name), once per record (off by default: docs/compare.md)",
+    )
+    parser.add_argument(
+        "--track-experiment",
+        metavar="NAME",
+        help="the MLflow experiment (or W&B project) of --track (default: the --out folder's name)",
+    )
     return parser
+
+
+#: What ``--track`` takes before its optional ``:URI`` or ``:PROJECT``; as ``tracking.TRACKERS``, kept here so that
+#: parsing the command line imports nothing of the trackers.
+TRACKERS: tuple[str, ...] = ("mlflow", "wandb")
+
+
+def track_value(value: str) -> str:
+    """``--track``'s value, checked: ``mlflow``, ``mlflow:URI``, ``wandb`` or ``wandb:PROJECT``."""
+    if value.partition(":")[0] not in TRACKERS:
+        raise argparse.ArgumentTypeError(f"{value!r} is not one of mlflow, mlflow:URI, wandb, wandb:PROJECT")
+    return value
 
 
 #: The preset fields that command-line options of the same name replace.
@@ -168,6 +192,8 @@ RUN_OPTIONS: dict[str, int] = {
     "--workers": 1,
     "--backend": 1,
     "--ray-address": 1,
+    "--track": 1,
+    "--track-experiment": 1,
 }
 
 
@@ -340,6 +366,12 @@ def main(argv: list[str] | None = None) -> int:
             require_extra("experiments", ("torch.utils.tensorboard",), "this command")
     except MissingExtraError as error:
         return report_missing_extra(parser.prog, error)
+    try:
+        tracker = _open_tracker(args, out_dir)
+    except MissingExtraError as error:
+        return report_missing_extra(parser.prog, error)
+    except ValueError as error:
+        parser.error(str(error))
     from sb3_paramact.experiments.common.backends import GRID_STOPS, check_backend, interruptible, stop_message
 
     if not args.report_only:
@@ -350,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with interruptible():
-            return _run(args, preset, specs, out_dir, report_dir, argv)
+            return _run(args, preset, specs, out_dir, report_dir, argv, tracker)
     except Refused as error:
         parser.error(str(error))
     except GRID_STOPS as error:
@@ -366,6 +398,7 @@ def _run(
     out_dir: Path,
     report_dir: Path,
     argv: list[str] | None,
+    tracker: Any = None,
 ) -> int:
     from sb3_paramact.experiments.common.backends import run_tasks
     from sb3_paramact.experiments.common.locks import holding
@@ -432,9 +465,48 @@ def _run(
     if left_out:
         print(left_out, file=sys.stderr)
     print(f"[compare] {counts}; report: {report}", file=sys.stderr)
+    tracked = _track(tracker, store, specs) if tracker is not None else True
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)
-    return 1 if failed else 0
+    return 1 if failed or not tracked else 0
+
+
+def _open_tracker(args: argparse.Namespace, out_dir: Path) -> Any:
+    """``--track``'s tracker (None without it), opened before anything trains so that a missing package or a bad
+    URI stops the command at once.
+
+    :raises MissingExtraError: if mlflow or wandb is not installed
+    :raises ValueError: naming ``--track``, if its store cannot be opened
+    """
+    if args.track is None:
+        return None
+    from sb3_paramact.experiments.compare.tracking import open_tracker
+
+    try:
+        return open_tracker(args.track, args.track_experiment or out_dir.resolve().name, out_dir)
+    except MissingExtraError:
+        raise
+    except Exception as error:  # the tracking library's own errors (a bad URI, a refused connection)
+        raise ValueError(f"--track {args.track}: {type(error).__name__}: {error}") from error
+
+
+def _track(tracker: Any, store: Any, specs: list[RunSpec]) -> bool:
+    """Log the grid's finished records not logged before; False (after one line saying why) if logging failed."""
+    from sb3_paramact.experiments.compare.tracking import track_records
+
+    done = [spec.run_id for spec in specs if store.is_done(spec.run_id)]
+    try:
+        logged, again = track_records(tracker, ((store.load(run_id), store.path(run_id)) for run_id in done))
+    except Exception as error:  # the report is written: say what failed and exit 1
+        print(
+            f"[compare] --track: logging to {tracker.description} failed: {type(error).__name__}: {error}",
+            file=sys.stderr,
+        )
+        return False
+    print(
+        f"[compare] --track: {logged} records logged to {tracker.description}, {again} logged before", file=sys.stderr
+    )
+    return True
 
 
 if __name__ == "__main__":
