@@ -5,14 +5,13 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from sb3_paramact.experiments.compare.command import grid_command, main
 from sb3_paramact.experiments.compare.tracking import CHECKSUM_TAG, CURVE_METRIC, RUN_ID_TAG, record_params
 from tests.blocking import run_command_without
-
-mlflow_tracking = pytest.importorskip("mlflow.tracking")
 
 TINY = [
     "--seeds", "2",
@@ -36,20 +35,26 @@ def _file_store(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MLFLOW_ALLOW_FILE_STORE", "true")
 
 
-def _runs(uri: str, experiment: str) -> list:  # type: ignore[type-arg]
-    client = mlflow_tracking.MlflowClient(tracking_uri=uri)
+def _client(uri: str) -> Any:
+    """MLflow's client of ``uri``; the test is skipped where mlflow is not installed (the dev group has it)."""
+    return pytest.importorskip("mlflow.tracking").MlflowClient(tracking_uri=uri)
+
+
+def _runs(uri: str, experiment: str) -> list[Any]:
+    client = _client(uri)
     found = client.get_experiment_by_name(experiment)
     return [] if found is None else client.search_runs([found.experiment_id])
 
 
 def test_each_finished_record_is_logged_once_with_its_params_metrics_curve_and_file(tmp_path: Path) -> None:
     out, uri = tmp_path / "grid", f"file://{tmp_path / 'mlruns'}"
+    _client(uri)
     argv = [*TINY, "--out", str(out), "--track", f"mlflow:{uri}"]
     assert main(argv) == 0
     records = {p.stem: json.loads(p.read_text()) for p in (out / "records").glob("*.json")}
     runs = _runs(uri, "grid")  # the experiment is named after the output folder
     assert len(records) == 2 and sorted(run.data.tags[RUN_ID_TAG] for run in runs) == sorted(records)
-    client = mlflow_tracking.MlflowClient(tracking_uri=uri)
+    client = _client(uri)
     for run in runs:
         record = records[run.data.tags[RUN_ID_TAG]]
         assert run.info.status == "FINISHED" and run.data.tags[CHECKSUM_TAG] == record["checksum"]
@@ -82,6 +87,7 @@ def test_each_finished_record_is_logged_once_with_its_params_metrics_curve_and_f
 
 def test_a_record_reused_from_an_untracked_run_is_logged_by_report_only(tmp_path: Path) -> None:
     out, uri = tmp_path / "grid", f"file://{tmp_path / 'mlruns'}"
+    _client(uri)
     assert main([*TINY, "--seeds", "1", "--out", str(out)]) == 0
     assert main([*TINY, "--seeds", "1", "--out", str(out), "--report-only", "--track", f"mlflow:{uri}"]) == 0
     assert len(_runs(uri, "grid")) == 1
