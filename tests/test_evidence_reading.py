@@ -22,23 +22,19 @@ from sb3_paramact.experiments.sequential import (
     stagewise_p,
 )
 from sb3_paramact.experiments.stats import welch_p_value
+from tests.seed_scores import variant_measures
 
 LUNAR, BIPED = "LunarLanderContinuous-v3", "BipedalWalker-v3"
-
-
-def _variant(rewards: np.ndarray, rng: np.random.Generator) -> dict[str, Any]:
-    return {
-        "seed_scores": list(rewards),
-        "seed_caps_sm": list(rng.normal(0.02, 0.004, rewards.size)),
-        "seed_mean_abs_delta": list(rng.normal(0.4, 0.1, rewards.size)),
-    }
 
 
 def _report(seeds: dict[str, int]) -> tuple[dict[str, dict[str, Any]], str]:
     rng = np.random.default_rng(1)
     summaries = {}
     for env, n in seeds.items():
-        variants = {"param": _variant(rng.normal(170, 45, n), rng), "classic": _variant(rng.normal(165, 45, n), rng)}
+        variants = {
+            "param": variant_measures(rng.normal(170, 45, n), rng),
+            "classic": variant_measures(rng.normal(165, 45, n), rng),
+        }
         pairs = {"param vs classic": _pair(variants["param"], variants["classic"], None)}
         summaries[env] = {"variants": variants, "comparisons": pairs}
     judge(summaries)

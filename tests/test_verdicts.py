@@ -11,23 +11,16 @@ from sb3_paramact.experiments.compare import claims as claims_module
 from sb3_paramact.experiments.compare.claims import CLAIMS, Claim, claim_for
 from sb3_paramact.experiments.compare.report import _pair
 from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
+from tests.seed_scores import variant_measures
 
 LUNAR, BIPED = "LunarLanderContinuous-v3", "BipedalWalker-v3"
-
-
-def _variant(rewards: np.ndarray, rng: np.random.Generator) -> dict[str, Any]:
-    return {
-        "seed_scores": list(rewards),
-        "seed_caps_sm": list(rng.normal(0.02, 0.004, rewards.size)),
-        "seed_mean_abs_delta": list(rng.normal(0.4, 0.1, rewards.size)),
-    }
 
 
 def _summaries(scores: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, dict[str, Any]]:
     rng = np.random.default_rng(0)
     out = {}
     for env, (new, base) in scores.items():
-        variants = {"param": _variant(new, rng), "classic": _variant(base, rng)}
+        variants = {"param": variant_measures(new, rng), "classic": variant_measures(base, rng)}
         out[env] = {
             "variants": variants,
             "comparisons": {"param vs classic": _pair(variants["param"], variants["classic"], None)},
