@@ -174,10 +174,13 @@ def test_the_extras_map_names_the_extras_of_pyproject() -> None:
     tomllib = pytest.importorskip("tomllib")
     pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
     extras = pyproject["project"]["optional-dependencies"]
+    # A module whose distribution has another name: mlflow comes with mlflow-skinny.
+    distribution = {"mlflow": "mlflow_skinny"}
     for module, extra in EXTRA_OF_MODULE.items():
         # a name or one of its extras: Box2D comes with gymnasium[box2d]
         names = [name for requirement in extras[extra] for name in re.split(r"[\[\],<>=; ]", requirement)]
-        assert module.lower() in [name.replace("-", "_").lower() for name in names], (module, extra)
+        wanted = distribution.get(module, module).lower()
+        assert wanted in [name.replace("-", "_").lower() for name in names], (module, extra)
 
 
 def test_the_zoo_usage_names_are_the_algorithms_it_adds() -> None:
