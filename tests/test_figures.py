@@ -10,6 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from sb3_paramact.common.plotting import png_bytes, robust_limits
+from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.report import adapt_figure
 from sb3_paramact.experiments.compare.figures import (
     LABELS,
@@ -143,10 +144,26 @@ def test_activation_figure_has_a_panel_per_seed_and_actuator_with_labels_and_col
 
 
 def test_adapt_figure_labels_its_bands() -> None:
-    config = {"variants": ["param", "classic"], "seeds": list(SEEDS), "algo": "ddpg", "env": "E", "response": {}}
+    config = AdaptConfig(
+        algo="ddpg",
+        env="E",
+        variants=("param", "classic"),
+        seeds=tuple(SEEDS),
+        models={},
+        settings={},
+        response={},
+        adapt_steps=10,
+        eval_every=10,
+        eval_steps=(10,),
+        adapt_learning_starts=0,
+        eval_episodes=1,
+        eval_seeds=(0,),
+        max_steps=10,
+        preset="default",
+    )
     rows = [
         {"variant": v, "seed": s, "arm": arm, "adapt_step": step, "reward_mean": float(s + step)}
-        for v in config["variants"]
+        for v in config.variants
         for s in SEEDS
         for arm, steps in (
             ("before_change", [0]),
