@@ -216,6 +216,7 @@ def test_the_nodes_import_the_package_the_driver_ships(cluster: Cluster, tmp_pat
 
 
 def test_a_node_without_the_packages_dependencies_is_refused_in_one_line() -> None:
+    pytest.importorskip("ray")  # the probe is a Ray task
     driver = version_probe()()
     lacking = {"node": "10.0.0.7", "python": driver["python"], "error": "cannot import sb3_paramact (No module...)"}
     assert node_refusal(driver, [driver, lacking]) == (

@@ -12,6 +12,7 @@ import io
 import json
 import logging
 import os
+import signal
 import tempfile
 import warnings
 import zipfile
@@ -225,6 +226,20 @@ def remove_temporary_files() -> None:
         tmp.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _stop_signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back while the block runs; one that came meanwhile is handled after it."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    if not hasattr(signal, "pthread_sigmask"):  # Windows: no signal masks
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def write_replacing(path: Path, write: Callable[[Path], object], verify: Callable[[Path], None]) -> None:
     """Write a file through a temporary file beside it: ``write(tmp)``, ``verify(tmp)``, then rename to ``path``.
 
@@ -241,9 +256,10 @@ def write_replacing(path: Path, write: Callable[[Path], object], verify: Callabl
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         # The real suffix last: writers may pick the format from it.
-        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
-        tmp = Path(name)
-        _TEMPORARY_FILES.add(tmp)
+        with _stop_signals_held():  # a signal between making and listing the file would leave it behind
+            fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+            tmp = Path(name)
+            _TEMPORARY_FILES.add(tmp)
         os.close(fd)
         write(tmp)
         verify(tmp)
