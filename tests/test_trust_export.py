@@ -170,6 +170,12 @@ def test_out_that_is_an_input_is_refused(
     assert before == {name: (tmp_path / name).read_bytes() for name in before}
 
 
+def _ctrl_c_on() -> None:
+    """In the child, before it runs: SIGINT as a terminal gives it, also where this test runs as a background job
+    (whose SIGINT its shell ignores, and a child inherits that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for(process: subprocess.Popen[str], ready: Callable[[], bool], what: str) -> None:
     deadline = time.monotonic() + 240
     while not ready():
@@ -201,7 +207,9 @@ def test_stop_signal_prints_one_line_and_leaves_no_file(moment: str, stop: signa
     out.write_bytes(b"older")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     argv = export_command(tmp_path / "m.zip", "--format", "onnx", "--out", out)
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    process = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_ctrl_c_on
+    )
     try:
         if moment == "exporting":  # onnx is imported once the model is loaded and the export begins
             _wait_for(process, _maps_hold(process.pid, "onnx_cpp2py_export"), "the ONNX export")
@@ -230,7 +238,9 @@ def test_stop_while_importing_prints_one_line(launch: str, tmp_path: Path) -> No
             pytest.skip("the console script is not installed beside this Python")
         argv = [str(script), *argv[3:]]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    process = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_ctrl_c_on
+    )
     try:
         _wait_for(process, _maps_hold(process.pid, "libtorch_cpu"), "torch's import")
         process.send_signal(signal.SIGINT)
@@ -245,7 +255,9 @@ def test_stop_while_importing_prints_one_line(launch: str, tmp_path: Path) -> No
 def test_importing_the_package_leaves_ctrl_c_alone() -> None:
     """A script that imports the package keeps Python's own Ctrl-C (a ``KeyboardInterrupt``)."""
     code = "import signal, sb3_paramact; print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, preexec_fn=_ctrl_c_on
+    )
     assert result.stdout.strip() == "True", result.stderr
 
 
