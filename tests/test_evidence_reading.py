@@ -1,6 +1,7 @@
 """The evidence read right (#47): when claims were declared, the final test over all looks, the level gap."""
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,7 @@ from scipy import stats
 from sb3_paramact.experiments.compare.claims import CLAIMS
 from sb3_paramact.experiments.compare.report import _pair
 from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
-from sb3_paramact.experiments.level_gap import PAPER_LUNAR, level_gap_tables, seed_scores
+from sb3_paramact.experiments.level_gap import PAPER_LUNAR, TRAINING_RETURNS_NOTE, level_gap_tables, seed_scores
 from sb3_paramact.experiments.sequential import (
     Design,
     looks_of,
@@ -188,3 +189,46 @@ def test_a_paired_claim_keeps_its_error_and_gains_power_on_correlated_seeds() ->
     assert look.difference == pytest.approx(d.mean()) and look.high - look.low == pytest.approx(
         2 * stats.t.isf((1 - look.confidence) / 2, look.n - 1) * d.std(ddof=1) / math.sqrt(look.n)
     )
+
+
+def _monitor_file(path: Path, episodes: list[tuple[float, int]]) -> Path:
+    """A real SB3 ``Monitor`` file whose training episodes have the given (return, length)."""
+    from stable_baselines3.common.monitor import ResultsWriter
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = ResultsWriter(str(path), header={"t_start": 0.0, "env_id": LUNAR})
+    for reward, length in episodes:
+        writer.write_row({"r": reward, "l": length, "t": 0.0})
+    writer.close()
+    return path
+
+
+def test_the_paper_like_selection_takes_the_checkpoint_after_the_best_training_episode(tmp_path: Path) -> None:
+    from sb3_paramact.experiments.level_gap import paper_like_checkpoint, paper_like_tables, training_episodes
+
+    # episodes end at steps 60, 130, 200; the best (return 9) ends at 130, so the checkpoint at 150 stands in
+    ends, returns = training_episodes(_monitor_file(tmp_path / "0.monitor.csv", [(1.0, 60), (9.0, 70), (9.0, 70)]))
+    assert list(ends) == [60, 130, 200] and list(returns) == [1, 9, 9]
+    curve = [{"timestep": t, "mean": 0.0} for t in (0, 50, 100, 150, 200)]
+    assert paper_like_checkpoint(curve, ends, returns) == 3
+    assert paper_like_checkpoint(curve, np.array([250]), np.array([1.0])) == 4  # past the last: the final model
+
+    records = []
+    for variant, offset in (("classic", 0.0), ("param", 10.0)):
+        for seed in (0, 1, 2):
+            record = _record(variant, seed, [0, 5 + offset + seed, 1], [20 + offset + seed])
+            record["config"]["algo"] = "ddpg"
+            best_end = 150 if seed else 40  # seed 0's best episode ends before checkpoint 100, the others' after
+            _monitor_file(
+                tmp_path / "zoo" / variant / "ddpg" / record["run_id"] / "0.monitor.csv",
+                [(0.0, best_end), (5.0, 200 - best_end)] if seed else [(5.0, best_end), (0.0, 160)],
+            )
+            records.append(record)
+    tables = paper_like_tables(tmp_path, records, LUNAR, PAPER_LUNAR)
+    # classic: seed 0 picks checkpoint 100 (mean 5), seeds 1, 2 the final one (mean 1): mean 7/3
+    assert tables[2].startswith("| classic | 3 | 2.3 [") and "| 21.0 [" in tables[2]
+    assert tables[3].startswith("| param | 3 | 5.7 [")
+    assert "| difference [95 % Welch CI] | +3.3 [" in tables[-1] and "| +10.0 [" in tables[-1]
+    # a run without its training episodes: the note, not a table over fewer seeds
+    (tmp_path / "zoo" / "param" / "ddpg" / records[-1]["run_id"] / "0.monitor.csv").unlink()
+    assert paper_like_tables(tmp_path, records, LUNAR, PAPER_LUNAR) == [TRAINING_RETURNS_NOTE]
