@@ -1,12 +1,16 @@
 """The comparison's figures, drawn from the summary, the per-episode rows and the runs' traces (no pyplot).
 
 Each figure shows the unit the statistics use (one score per training seed) beside what it summarises,
-every seed where the claim is about spread, labelled axes and legends, and y-limits that one outlier
-does not stretch.
+labelled axes and legends, and y-limits that one outlier does not stretch. Every figure fits
+:data:`MAX_PIXELS` at any seed count and action dimension: where a figure draws seeds one by one it draws
+at most :data:`MOST_SEEDS_DRAWN` of each variant (:func:`drawn_seeds`), and at most
+:data:`MOST_ACTUATORS_DRAWN` actuators, and its title says which.
 """
 
 from __future__ import annotations
 
+import textwrap
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 
 from sb3_paramact.common.plotting import draw_activation_curves, progress_colorbar, robust_limits
 from sb3_paramact.experiments.common.variants import VARIANTS
@@ -31,6 +36,88 @@ COLOURS = dict(zip(ORDER, _PALETTE))
 #: The steps of the traced test episode that the action figure shows: long enough to see a policy's rhythm,
 #: short enough to tell one switch from the next.
 ACTION_WINDOW = 100
+#: The resolution of the report's PNGs (:func:`~sb3_paramact.common.plotting.png_bytes`' default).
+FIGURE_DPI = 100
+#: The largest report figure, ``(width, height)`` in pixels at :data:`FIGURE_DPI`: one page.
+MAX_PIXELS = (2000, 2600)
+#: Seeds of a variant that a figure of seeds one by one draws: all up to this many, else the seeds at
+#: the minimum, quartiles, median and maximum of the test reward (:func:`drawn_seeds`).
+MOST_SEEDS_DRAWN = 5
+#: Actuators that a figure with a panel per actuator draws: the first this many.
+MOST_ACTUATORS_DRAWN = 8
+#: The names of the quantiles :func:`drawn_seeds` picks.
+_QUANTILE_NAMES = {0.0: "min", 0.25: "Q1", 0.5: "median", 0.75: "Q3", 1.0: "max"}
+
+
+def page_figure(width: float, height: float) -> Figure:
+    """A constrained-layout figure of ``width`` x ``height`` inches, cut to :data:`MAX_PIXELS`."""
+    most_width, most_height = (pixels / FIGURE_DPI for pixels in MAX_PIXELS)
+    return Figure(figsize=(min(width, most_width), min(height, most_height)), layout="constrained")
+
+
+def wrap(text: str, width: float, fontsize: float) -> str:
+    """``text`` with each of its lines wrapped to fit ``width`` inches at ``fontsize`` points."""
+    chars = max(20, int(width * 72 / (0.55 * fontsize)))  # 0.55 em: a wide average glyph of DejaVu Sans
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
+
+
+def drawn_seeds(seeds: Sequence[int], scores: Sequence[float], most: int = MOST_SEEDS_DRAWN) -> dict[int, str]:
+    """The seeds a figure of seeds one by one draws, in seed order, each with its role.
+
+    All seeds (role ``""``) when there are at most ``most``; else the ``most`` seeds at evenly spaced
+    quantiles of ``scores`` (ties broken by seed): for 5, the minimum, quartiles, median and maximum.
+
+    :param seeds: The variant's seeds
+    :param scores: Each seed's score (the mean test reward of its best model)
+    :param most: How many seeds to draw at most (at least 2)
+    """
+    if len(seeds) <= most:
+        return {int(seed): "" for seed in seeds}
+    ranked = sorted(zip(scores, seeds))
+    picks = {}
+    for q in np.linspace(0.0, 1.0, most):
+        _, seed = ranked[int(np.floor(q * (len(ranked) - 1) + 0.5))]
+        picks[int(seed)] = _QUANTILE_NAMES.get(float(q), f"{100 * q:.0f} %")
+    return dict(sorted(picks.items()))
+
+
+def seeds_caption(seeds: Sequence[int], scores: Sequence[float]) -> str:
+    """Which seeds :func:`drawn_seeds` draws, in words: ``all 5 seeds`` or ``5 of 40 seeds: 7 (min), ...``."""
+    picks = drawn_seeds(seeds, scores)
+    if len(picks) == len(seeds):
+        return f"all {len(seeds)} seed{'s' if len(seeds) != 1 else ''}"
+    chosen = ", ".join(f"{seed} ({role})" for seed, role in picks.items())
+    return f"{len(picks)} of {len(seeds)} seeds, at the quantiles of the test reward: {chosen}"
+
+
+def _test_score(run: dict[str, Any]) -> float:
+    """A run's mean test reward (its ``seed_scores`` entry in the summary)."""
+    return float(np.mean([e["reward"] for e in run["episodes"]]))
+
+
+def _drawn(runs: Traced) -> list[tuple[dict[str, Any], dict[str, np.ndarray], str]]:
+    """The runs :func:`drawn_seeds` picks, in seed order, with their roles."""
+    if len(runs) <= MOST_SEEDS_DRAWN:
+        return [(run, trace, "") for run, trace in runs]
+    picks = drawn_seeds([run["config"]["seed"] for run, _ in runs], [_test_score(run) for run, _ in runs])
+    by_seed = {int(run["config"]["seed"]): (run, trace) for run, trace in runs}
+    return [(*by_seed[seed], role) for seed, role in picks.items()]
+
+
+def _seed_label(seed: int, role: str) -> str:
+    return f"seed {seed}" + (f" ({role})" if role else "")
+
+
+def _actuators_note(n_shown: int, n_act: int) -> str:
+    return f"; actuators 0-{n_shown - 1} of {n_act}" if n_shown < n_act else ""
+
+
+def _seeds_note(drawn: dict[str, int], ran: dict[str, int]) -> str:
+    """How many seeds of each variant a figure draws, where it is not all of them."""
+    cut = [f"{LABELS[v]} {drawn[v]} of {ran[v]}" for v in drawn if drawn[v] < ran[v]]
+    if not cut:
+        return ""
+    return f"\nseeds drawn ({', '.join(cut)}): those at the min, quartiles, median and max of the test reward"
 
 
 def actuator_names(settings: dict[str, Any], n: int) -> list[str]:
@@ -58,7 +145,7 @@ def _mark_clipped(ax: Axes, x: np.ndarray, y: np.ndarray, low: float, colour: st
 def training_figure(env: str, summary: dict[str, Any]) -> Figure:
     """Mean evaluation reward over seeds with its 95 % t-interval, per variant, against training steps; means
     below the robust y-range are marked on the lower edge and the lowest is named."""
-    fig = Figure(figsize=(6.8, 4.4), layout="constrained")
+    fig = page_figure(6.8, 4.4)
     ax = fig.add_subplot()
     handles: list[Any] = []
     labels, plotted = [], []
@@ -106,13 +193,13 @@ def _seed_values(rows: list[dict[str, Any]], variant: str, key: str) -> tuple[li
 
 
 def rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
-    """Per variant: every test episode's reward (violin), each seed's mean (one dot per seed, numbered) and
+    """Per variant: every test episode's reward (violin), each seed's mean (one dot per seed, in seed order) and
     the mean of the seeds with its 95 % t-interval, for episode reward and step reward. The y-range holds
     every seed's mean and interval and the bulk of the episodes; episodes beyond it are counted in a note."""
     present = [v for v in ORDER if any(r["variant"] == v for r in rows)]
     stacked = len(present) > 2
     width = max(7.0, 2.0 * len(present) + 1.0) if stacked else 8.8
-    fig = Figure(figsize=(width, 7.4 if stacked else 4.2), layout="constrained")
+    fig = page_figure(width, 7.4 if stacked else 4.2)
     panels = (
         ("reward", "episode reward", "episode reward"),
         ("step_reward", "step reward", "step reward (reward / length)"),
@@ -131,10 +218,8 @@ def rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
             else:
                 ax.plot(np.full(episodes.size, x - 0.18), episodes, "_", color=colour, ms=12)
             seeds, means = _seed_values(rows, variant, key)
-            offsets = x + 0.12 + (np.linspace(-0.06, 0.06, len(seeds)) if len(seeds) > 1 else np.zeros(1))
+            offsets = x + 0.12 + (np.linspace(-0.08, 0.08, len(seeds)) if len(seeds) > 1 else np.zeros(1))
             ax.plot(offsets, means, "o", color=colour, mec="black", mew=0.5, ms=5, gid=f"seeds:{variant}")
-            for seed, ox, value in zip(seeds, offsets, means):
-                ax.annotate(str(seed), (ox, value), xytext=(3, 0), textcoords="offset points", fontsize=5, va="center")
             mean, low, high = t_interval(means)
             shown += [*means, low, high]
             if np.isfinite(low):
@@ -163,7 +248,7 @@ def rewards_figure(env: str, rows: list[dict[str, Any]]) -> Figure:
             ]
             labels = [
                 "all test episodes, seeds pooled",
-                "one seed's mean (numbered by seed)",
+                "one seed's mean (left to right: seed order)",
                 "mean of the seeds, 95 % t-CI",
             ]
             fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=7)
@@ -186,21 +271,25 @@ Traced = list[tuple[dict[str, Any], dict[str, np.ndarray]]]
 
 
 def actions_figure(env: str, traces: dict[str, Traced], window: int = ACTION_WINDOW) -> Figure:
-    """The actions of every seed's best model on the same test episode over its first ``window`` steps: one
-    panel per actuator (row) and variant (column), each seed in a lane of its own."""
+    """The actions of each variant's drawn seeds' best models (:func:`drawn_seeds`) on the same test episode
+    over its first ``window`` steps: one panel per actuator (row, the first :data:`MOST_ACTUATORS_DRAWN`) and
+    variant (column), each seed in a lane of its own."""
     present = [v for v in ORDER if v in traces]
+    drawn = {v: _drawn(traces[v]) for v in present}
     first_run, first_trace = traces[present[0]][0]
     n_act = first_trace["actions"].shape[1]
+    n_shown = min(n_act, MOST_ACTUATORS_DRAWN)
     names = actuator_names(first_run["config"]["settings"], n_act)
-    n_lanes = max(len(traces[v]) for v in present)
-    fig = Figure(figsize=(3.1 * len(present) + 0.6, 0.9 + (0.35 * n_lanes + 0.5) * n_act), layout="constrained")
+    n_lanes = max(len(drawn[v]) for v in present)
+    width = max(6.0, 3.1 * len(present) + 0.6)
+    fig = page_figure(width, 1.2 + (0.35 * n_lanes + 0.5) * n_shown)
     steps = min(window, max(len(t["actions"]) for v in present for _, t in traces[v]))
-    for row in range(n_act):
-        bound = max(float(np.abs(t["actions"][:steps, row]).max()) for v in present for _, t in traces[v]) or 1.0
+    for row in range(n_shown):
+        bound = max(float(np.abs(t["actions"][:steps, row]).max()) for v in present for _, t, _ in drawn[v]) or 1.0
         for col, variant in enumerate(present):
-            ax = fig.add_subplot(n_act, len(present), row * len(present) + col + 1)
+            ax = fig.add_subplot(n_shown, len(present), row * len(present) + col + 1)
             centres, labels = [], []
-            for lane, (run, trace) in enumerate(traces[variant]):
+            for lane, (run, trace, role) in enumerate(drawn[variant]):
                 centre = -2.4 * lane
                 actions = trace["actions"][:steps, row] / bound
                 ax.plot(
@@ -208,7 +297,7 @@ def actions_figure(env: str, traces: dict[str, Traced], window: int = ACTION_WIN
                 )
                 ax.axhline(centre, color="grey", lw=0.3)
                 centres.append(centre)
-                labels.append(f"seed {run['config']['seed']}")
+                labels.append(_seed_label(run["config"]["seed"], role))
             ax.set_yticks(centres, labels, fontsize=6)
             ax.set_ylim(-2.4 * (n_lanes - 1) - 1.2, 1.2)
             ax.set_xlim(0, steps - 1)
@@ -217,36 +306,41 @@ def actions_figure(env: str, traces: dict[str, Traced], window: int = ACTION_WIN
                 ax.set_ylabel(f"{names[row]}\n(each lane ±{bound:.2g})", fontsize=7)
             if row == 0:
                 changes = ", ".join(
-                    f"{np.mean([e['mean_abs_delta'] for e in run['episodes']]):.2f}" for run, _ in traces[variant]
+                    f"{np.mean([e['mean_abs_delta'] for e in run['episodes']]):.2f}" for run, _, _ in drawn[variant]
                 )
-                ax.set_title(f"{LABELS[variant]}\n|Δa| by seed: {changes}", fontsize=7)
-            if row == n_act - 1:
+                ax.set_title(wrap(f"{LABELS[variant]}\n|Δa| by lane: {changes}", width / len(present), 7), fontsize=7)
+            if row == n_shown - 1:
                 ax.set_xlabel("step of the episode", fontsize=7)
-    fig.suptitle(
-        f"{env}: actions of each seed's best model on test episode 0, steps 0-{steps - 1}\n"
-        "|Δa|: mean abs action change per step over the seed's test episodes (actions scaled to [-1, 1])",
-        fontsize=8,
+    notes = _seeds_note({v: len(drawn[v]) for v in present}, {v: len(traces[v]) for v in present})
+    title = (
+        f"{env}: actions of each seed's best model on test episode 0, steps 0-{steps - 1}"
+        f"{_actuators_note(n_shown, n_act)}\n|Δa|: mean abs action change per step over the seed's test "
+        f"episodes (actions scaled to [-1, 1]){notes}"
     )
+    fig.suptitle(wrap(title, fig.get_figwidth(), 8), fontsize=8)
     return fig
 
 
 def activation_figure(env: str, runs: Traced, n_states: int = 40) -> Figure:
-    """The learned activation curves along test episode 0 of every seed's best model: one panel per seed and
-    actuator (seeds in rows, actuators in columns; seeds side by side for a single actuator)."""
+    """The learned activation curves along test episode 0 of the drawn seeds' best models (:func:`drawn_seeds`):
+    one panel per seed and actuator (seeds in rows, the first :data:`MOST_ACTUATORS_DRAWN` actuators in
+    columns; seeds side by side for a single actuator)."""
+    drawn = _drawn(runs)
     first_run, first_trace = runs[0]
     n_act = first_trace["k"].shape[1]
-    names = actuator_names(first_run["config"]["settings"], n_act)
+    n_shown = min(n_act, MOST_ACTUATORS_DRAWN)
+    names = actuator_names(first_run["config"]["settings"], n_act)[:n_shown]
     squash_name = first_run["config"]["settings"].get("policy_kwargs", {}).get("squash", "tanh")
-    n_rows, n_cols = (1, len(runs)) if n_act == 1 else (len(runs), n_act)
-    fig = Figure(figsize=(max(5.5, 2.3 * n_cols + 1.4), 1.0 + 2.0 * n_rows), layout="constrained")
+    n_rows, n_cols = (1, len(drawn)) if n_act == 1 else (len(drawn), n_shown)
+    fig = page_figure(max(6.0, 2.3 * n_cols + 1.4), 1.3 + 2.0 * n_rows)
     all_axes: list[Axes] = []
-    for index, (run, trace) in enumerate(runs):
-        k, x0 = trace["k"], trace["x0"]
+    for index, (run, trace, role) in enumerate(drawn):
+        k, x0 = trace["k"][:, :n_shown], trace["x0"][:, :n_shown]
         picks = np.unique(np.linspace(0, len(k) - 1, n_states).round().astype(int))
-        axes = [fig.add_subplot(n_rows, n_cols, index * n_act + i + 1) for i in range(n_act)]
+        axes = [fig.add_subplot(n_rows, n_cols, index * n_shown + i + 1) for i in range(n_shown)]
         draw_activation_curves(
             fig,
-            [f"{name}, seed {run['config']['seed']}" for name in names],
+            [f"{name}, {_seed_label(run['config']['seed'], role)}" for name in names],
             k[picks],
             x0[picks],
             picks / max(len(k) - 1, 1),
@@ -255,19 +349,25 @@ def activation_figure(env: str, runs: Traced, n_states: int = 40) -> Figure:
             axes=axes,
             colorbar=False,
         )
+        for ax in axes:
+            ax.set_title(wrap(ax.get_title(), fig.get_figwidth() / n_cols, 8), fontsize=8)
+            ax.xaxis.set_major_locator(MaxNLocator(5))
+            ax.set_yticks([-1.0, 0.0, 1.0])
         all_axes += axes
     for position, ax in enumerate(all_axes):
         row, col = divmod(position, n_cols)
         if row < n_rows - 1:
             ax.set_xlabel("")
-        if col > 0:
+        if col > 0:  # the rows share the y range: one scale per row
             ax.set_ylabel("")
+            ax.tick_params(labelleft=False)
     progress_colorbar(fig, all_axes)
-    fig.suptitle(
-        f"{env}: learned activation of each seed's best model along test episode 0\n"
-        "dashed: tanh(x); dotted grey: slopes k_min and k_max",
-        fontsize=8,
+    title = (
+        f"{env}: learned activation of each seed's best model along test episode 0"
+        f"{_actuators_note(n_shown, n_act)}\ndashed: tanh(x); dotted grey: slopes k_min and k_max"
+        f"{_seeds_note({NEW: len(drawn)}, {NEW: len(runs)})}"
     )
+    fig.suptitle(wrap(title, fig.get_figwidth(), 8), fontsize=8)
     return fig
 
 

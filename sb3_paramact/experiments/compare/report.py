@@ -22,7 +22,8 @@ from sb3_paramact.experiments.common.compute import compute_log
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
-from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
+from sb3_paramact.experiments.compare.claim_figures import claim_figures
+from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures, seeds_caption
 from sb3_paramact.experiments.compare.scores import write_scores
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.verdicts import DIGITS, judge, verdicts_section
@@ -60,7 +61,7 @@ EPISODE_COLUMNS = (
 
 
 #: The figures a report draws per environment (``figures/<env>_<name>.png``).
-FIGURE_NAMES = ("training", "rewards", "actions", "activation")
+FIGURE_NAMES = ("training", "rewards", "actions", "activation", "looks", "seeds")
 
 
 def reported_runs(report_dir: Path) -> list[str]:
@@ -267,14 +268,39 @@ def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
     else:
         lines += ["Only one variant has finished runs here: no comparison.", ""]
     lines += _pairs_section(summary)
-    lines += [
+    return [*lines, *_figure_lines(env, summary), ""]
+
+
+def _figure_lines(env: str, summary: dict[str, Any]) -> list[str]:
+    """The section's figures, each figure of seeds one by one with the line that says which seeds it draws."""
+    variants = summary["variants"]
+    present = [v for v in ORDER if v in variants]
+    drawn = {v: seeds_caption(variants[v]["seeds"], variants[v]["seed_scores"]) for v in present}
+    every = all(caption.startswith("all ") for caption in drawn.values())
+    lines = [
         f"![training curves](figures/{env}_training.png)",
         f"![reward distributions](figures/{env}_rewards.png)",
+        "",
         f"![action traces](figures/{env}_actions.png)",
+        "",
+        "Action traces: every seed of each variant."
+        if every
+        else "Action traces: " + "; ".join(f"{LABELS[v]}, {drawn[v]}" for v in present) + ".",
     ]
     if NEW in variants:
-        lines.append(f"![learned activation curves](figures/{env}_activation.png)")
-    return [*lines, ""]
+        lines += [
+            "",
+            f"![learned activation curves](figures/{env}_activation.png)",
+            "",
+            f"Learned activation curves of {LABELS[NEW]}: {drawn[NEW]}.",
+        ]
+    if summary.get("claims"):
+        lines += [
+            "",
+            f"![the claims' sequential looks](figures/{env}_looks.png)",
+            f"![the claims' primary measure per seed](figures/{env}_seeds.png)",
+        ]
+    return lines
 
 
 def _pairs_section(summary: dict[str, Any]) -> list[str]:
@@ -361,7 +387,8 @@ def write_report(
     written = set()
     for env, by_variant in grouped.items():
         env_rows = [r for r in rows if r["env_id"] == env]
-        for name, figure in env_figures(out_dir, env, by_variant, summaries[env], env_rows).items():
+        figures = env_figures(out_dir, env, by_variant, summaries[env], env_rows) | claim_figures(env, summaries[env])
+        for name, figure in figures.items():
             atomic_write_bytes(report_dir / "figures" / f"{env}_{name}.png", png_bytes(figure))
             written.add(f"{env}_{name}.png")
     remove_stale_figures(report_dir / "figures", written)
