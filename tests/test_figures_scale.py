@@ -17,6 +17,7 @@ from matplotlib.text import Text
 from PIL import Image
 
 from sb3_paramact.common.plotting import png_bytes
+from sb3_paramact.experiments.common.variants import VARIANTS
 from sb3_paramact.experiments.compare.claim_figures import claim_figures, looks_figure, per_seed_figure
 from sb3_paramact.experiments.compare.figures import (
     MAX_PIXELS,
@@ -137,6 +138,16 @@ def test_actions_and_activation_figures_fit_a_page_with_no_text_overprinted(n_se
 def test_training_and_rewards_figures_fit_a_page_with_no_text_overprinted(n_seeds: int) -> None:
     _assert_fits(training_figure("Env-v0", _curve_summary(n_seeds)))
     _assert_fits(rewards_figure("Env-v0", _rows(n_seeds)))
+
+
+def test_every_variant_side_by_side_fits_a_page() -> None:
+    variants = list(VARIANTS)
+    traces = {v: _traces(40, 2)["param"] for v in variants}
+    _assert_fits(actions_figure("Env-v0", traces))
+    rows = [{**row, "variant": v} for v in variants for row in _rows(40) if row["variant"] == "param"]
+    _assert_fits(rewards_figure("Env-v0", rows))
+    summary = _curve_summary(40)["variants"]["param"]
+    _assert_fits(training_figure("Env-v0", {"variants": dict.fromkeys(variants, summary)}))
 
 
 def test_many_actuators_draw_the_first_eight_and_say_so() -> None:

@@ -281,8 +281,7 @@ def actions_figure(env: str, traces: dict[str, Traced], window: int = ACTION_WIN
     n_shown = min(n_act, MOST_ACTUATORS_DRAWN)
     names = actuator_names(first_run["config"]["settings"], n_act)
     n_lanes = max(len(drawn[v]) for v in present)
-    width = max(6.0, 3.1 * len(present) + 0.6)
-    fig = page_figure(width, 1.2 + (0.35 * n_lanes + 0.5) * n_shown)
+    fig = page_figure(max(6.0, 3.1 * len(present) + 0.6), 1.2 + (0.35 * n_lanes + 0.5) * n_shown)
     steps = min(window, max(len(t["actions"]) for v in present for _, t in traces[v]))
     for row in range(n_shown):
         bound = max(float(np.abs(t["actions"][:steps, row]).max()) for v in present for _, t, _ in drawn[v]) or 1.0
@@ -308,7 +307,8 @@ def actions_figure(env: str, traces: dict[str, Traced], window: int = ACTION_WIN
                 changes = ", ".join(
                     f"{np.mean([e['mean_abs_delta'] for e in run['episodes']]):.2f}" for run, _, _ in drawn[variant]
                 )
-                ax.set_title(wrap(f"{LABELS[variant]}\n|Δa| by lane: {changes}", width / len(present), 7), fontsize=7)
+                title = f"{LABELS[variant]}\n|Δa| by lane: {changes}"
+                ax.set_title(wrap(title, fig.get_figwidth() / len(present), 7), fontsize=7)
             if row == n_shown - 1:
                 ax.set_xlabel("step of the episode", fontsize=7)
     notes = _seeds_note({v: len(drawn[v]) for v in present}, {v: len(traces[v]) for v in present})
