@@ -246,7 +246,7 @@ def test_compare_refuses_an_adapt_folder_as_out_or_report_dir(
 def test_report_only_with_no_run_verifying_leaves_no_stale_figure(
     folder: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert len(list((folder / "figures").glob("*.png"))) == 4
+    assert len(list((folder / "figures").glob("*.png"))) == 6  # 4, and the Pendulum claim's looks and seeds
     for path in (folder / "records").glob("*.json"):
         path.write_text(path.read_text()[:50])
     assert compare([*GRID, "--out", str(folder), "--report-only"]) == 0
