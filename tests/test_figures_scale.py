@@ -294,3 +294,17 @@ def test_the_committed_40_seed_lunar_lander_grid_fits_a_page() -> None:
     assert set(figures) == {"training", "rewards", "actions", "activation", "looks", "seeds"}
     for fig in figures.values():
         _assert_fits(fig)
+
+
+def test_the_report_says_under_each_figure_of_seeds_one_by_one_which_seeds_it_draws() -> None:
+    from sb3_paramact.experiments.compare.report import _figure_lines
+
+    scores = [_score(s) for s in range(40)]
+    variants = {v: {"runs": 40, "seeds": list(range(40)), "seed_scores": scores} for v in ("param", "classic")}
+    lines = _figure_lines("Env-v0", {"variants": variants})
+    caption = seeds_caption(list(range(40)), scores)
+    assert f"Action traces: Classic Tanh, {caption}; Learnable Tanh (param), {caption}." in lines
+    assert f"Learned activation curves of Learnable Tanh (param): {caption}." in lines
+    assert not any("_looks.png" in line for line in lines)
+    few = {v: {"runs": 3, "seeds": [0, 1, 2], "seed_scores": scores[:3]} for v in ("param", "classic")}
+    assert "Action traces: every seed of each variant." in _figure_lines("Env-v0", {"variants": few})

@@ -82,10 +82,11 @@ def drawn_seeds(seeds: Sequence[int], scores: Sequence[float], most: int = MOST_
 
 
 def seeds_caption(seeds: Sequence[int], scores: Sequence[float]) -> str:
-    """Which seeds :func:`drawn_seeds` draws, in words: ``all 5 seeds`` or ``5 of 40 seeds: 7 (min), ...``."""
+    """Which seeds :func:`drawn_seeds` draws, in words: ``all 5 seeds``, or ``5 of 40 seeds, at the quantiles
+    of the test reward: 7 (min), ...``."""
     picks = drawn_seeds(seeds, scores)
     if len(picks) == len(seeds):
-        return f"all {len(seeds)} seed{'s' if len(seeds) != 1 else ''}"
+        return f"all {len(seeds)} seeds" if len(seeds) != 1 else "its only seed"
     chosen = ", ".join(f"{seed} ({role})" for seed, role in picks.items())
     return f"{len(picks)} of {len(seeds)} seeds, at the quantiles of the test reward: {chosen}"
 

@@ -23,7 +23,15 @@ from sb3_paramact.experiments.common.records import open_compare_store as open_s
 from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.claim_figures import claim_figures
-from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures, seeds_caption
+from sb3_paramact.experiments.compare.figures import (
+    BASELINE,
+    LABELS,
+    NEW,
+    ORDER,
+    drawn_seeds,
+    env_figures,
+    seeds_caption,
+)
 from sb3_paramact.experiments.compare.scores import write_scores
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.compare.verdicts import DIGITS, judge, verdicts_section
@@ -276,7 +284,9 @@ def _figure_lines(env: str, summary: dict[str, Any]) -> list[str]:
     variants = summary["variants"]
     present = [v for v in ORDER if v in variants]
     drawn = {v: seeds_caption(variants[v]["seeds"], variants[v]["seed_scores"]) for v in present}
-    every = all(caption.startswith("all ") for caption in drawn.values())
+    every = all(
+        len(drawn_seeds(variants[v]["seeds"], variants[v]["seed_scores"])) == variants[v]["runs"] for v in present
+    )
     lines = [
         f"![training curves](figures/{env}_training.png)",
         f"![reward distributions](figures/{env}_rewards.png)",
