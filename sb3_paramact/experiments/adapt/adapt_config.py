@@ -10,6 +10,19 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+#: The fine-tuning arms; ``no_adaptation`` comes from the ``baseline`` cell.
+FINE_TUNING_ARMS: tuple[str, ...] = ("head_only", "full")
+#: Control arm -> the fine-tuning arm whose recipe it runs on the unchanged actuator.
+CONTROL_ARMS: dict[str, str] = {"control_head_only": "head_only", "control_full": "full"}
+#: The fields a configuration may lack, with the value that lacking them means.
+OPTIONAL_DEFAULTS: dict[str, Any] = {
+    "grid_models": None,
+    "adapt_learning_rate": None,
+    "critic_warmup": 0,
+    "control": False,
+    "fresh_test_episodes": False,
+}
+
 
 @dataclass(frozen=True)
 class AdaptConfig:
@@ -34,6 +47,14 @@ class AdaptConfig:
     :param preset: The preset's name
     :param grid_models: Variant -> seed -> ``{"file", "sha256"}`` of ``--models-from``'s model, relative to that
         folder (None without ``--models-from``; an older layout names them by absolute path)
+    :param adapt_learning_rate: Learning rate of every optimizer while adapting; None: the model's own
+    :param critic_warmup: First adaptation steps in which the actor is held and only the critic learns
+    :param control: Whether the control arms run: each fine-tuning arm's recipe on the unchanged actuator
+    :param fresh_test_episodes: Whether ``eval_seeds`` are ``adapt``'s own episodes
+        (:data:`~sb3_paramact.experiments.common.seeds.ADAPT_TEST_SEED_BASE`), not ``compare``'s test episodes
+
+    The last four left at their defaults are left out of :meth:`to_dict`, so that a configuration from before
+    them reads, and reports, as it did.
     """
 
     algo: str
@@ -52,13 +73,30 @@ class AdaptConfig:
     max_steps: int
     preset: str
     grid_models: Mapping[str, Mapping[str, Any]] | None = None
+    adapt_learning_rate: float | None = None
+    critic_warmup: int = 0
+    control: bool = False
+    fresh_test_episodes: bool = False
+
+    @property
+    def designed(self) -> bool:
+        """Whether any of the fine-tuning recipe, the control arms or the fresh test episodes is asked for: the
+        report then gives the paired analysis and the declared contrast's verdict."""
+        return any(
+            getattr(self, name) != default for name, default in OPTIONAL_DEFAULTS.items() if name != "grid_models"
+        )
+
+    @property
+    def cell_arms(self) -> tuple[str, ...]:
+        """The cells of each variant and seed: ``baseline``, the fine-tuning arms, then the control arms if any."""
+        return ("baseline", *FINE_TUNING_ARMS, *(CONTROL_ARMS if self.control else ()))
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form of ``config.json`` and the records (lists for the sequences; no ``grid_models`` when None)."""
+        """The JSON form of ``config.json`` and the records (lists for sequences; no optional field at its default)."""
         data: dict[str, Any] = {}
         for item in fields(self):
             value = getattr(self, item.name)
-            if item.name == "grid_models" and value is None:
+            if item.name in OPTIONAL_DEFAULTS and value == OPTIONAL_DEFAULTS[item.name]:
                 continue
             data[item.name] = list(value) if isinstance(value, tuple) else value
         return data
@@ -70,7 +108,7 @@ class AdaptConfig:
         :raises ValueError: naming the keys that are missing or unknown
         """
         names = {item.name for item in fields(cls)}
-        missing = sorted(names - set(data) - {"grid_models"})
+        missing = sorted(names - set(data) - set(OPTIONAL_DEFAULTS))
         unknown = sorted(set(data) - names)
         if missing or unknown:
             raise ValueError(f"an adapt configuration lacks {missing} or has unknown keys {unknown}")

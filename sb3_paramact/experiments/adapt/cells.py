@@ -1,14 +1,16 @@
 """``adapt``'s units of work, run on the shared backends: pre-training a model, then one cell per arm.
 
 Phase one trains one model per variant and seed (unless ``--model`` gives it); phase two runs, for each
-variant and seed, the ``baseline`` cell (reward before and right after the change, same weights) and
-one cell per fine-tuning arm (``head_only``, ``full``). A cell receives its model's bytes, so a Ray
-worker needs no shared disk.
+variant and seed, the ``baseline`` cell (reward before and right after the change, same weights),
+one cell per fine-tuning arm (``head_only``, ``full``) and, with ``--control``, one per control arm (the same
+fine-tuning on the unchanged actuator). A cell receives its model's bytes, so a Ray worker needs no shared disk.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -23,7 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_paramact.common.evaluation import evaluate_episodes
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper
-from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
+from sb3_paramact.experiments.adapt.adapt_config import CONTROL_ARMS, FINE_TUNING_ARMS, AdaptConfig
 from sb3_paramact.experiments.common.backends import RunOutput
 from sb3_paramact.experiments.common.machine import library_versions, machine_info
 from sb3_paramact.experiments.common.progress import StepReportCallback, StepReporter
@@ -33,8 +35,6 @@ from sb3_paramact.heads.freezing import freeze_trunk, trainable_parameter_counts
 from sb3_paramact.zoo.building import build_callbacks, build_model, make_action_noise
 from sb3_paramact.zoo.settings import ALGO_CLASSES
 
-#: The fine-tuning arms; ``no_adaptation`` comes from the ``baseline`` cell.
-FINE_TUNING_ARMS: tuple[str, ...] = ("head_only", "full")
 ARMS: tuple[str, ...] = ("no_adaptation", *FINE_TUNING_ARMS)
 PRETRAIN, CELL = "adapt-pretrain", "adapt-cell"
 RECORD_FIELDS: dict[str, tuple[str, ...]] = {
@@ -109,7 +109,7 @@ class CellTask:
 
     @property
     def total_steps(self) -> int:
-        return self.config.adapt_steps if self.arm in FINE_TUNING_ARMS else 1
+        return 1 if self.arm == "baseline" else self.config.adapt_steps
 
 
 def _env(config: AdaptConfig, changed: bool) -> gym.Env:
@@ -204,9 +204,11 @@ def execute_cell(task: CellTask, reporter: StepReporter) -> RunOutput:
 
 
 def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, Any]:
-    """Adapt on the changed env with the task's arm, evaluating at ``config.eval_steps``."""
+    """Adapt with the task's arm (on the changed env; a control arm on the unchanged one), evaluating at
+    ``config.eval_steps`` on the env it adapts on."""
     config = task.config
-    env = DummyVecEnv([lambda: _env(config, changed=True)])
+    changed = task.arm not in CONTROL_ARMS
+    env = DummyVecEnv([lambda: _env(config, changed=changed)])
     settings = config.pretraining(task.variant)
     extra: dict[str, Any] = {
         "buffer_size": max(config.adapt_steps, 1),
@@ -215,23 +217,30 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
         # adapting writes no TensorBoard logs, so none goes to that folder.
         "tensorboard_log": None,
     }
+    if config.adapt_learning_rate is not None:
+        extra["learning_rate"] = config.adapt_learning_rate  # load rebuilds the schedule every update reads
     if "noise_type" in settings:
         extra["action_noise"] = make_action_noise(settings["noise_type"], settings.get("noise_std"), env.action_space)
     model = ALGO_CLASSES[config.algo].load(path, env=env, device="cpu", **extra)
     model.set_random_seed(task.seed)
     th.manual_seed(task.seed)
-    if task.arm == "head_only":
+    if CONTROL_ARMS.get(task.arm, task.arm) == "head_only":
         freeze_trunk(model)
     trunk = trunk_state(model.actor)
     counts = trainable_parameter_counts(model)
     start, done, curve = time.perf_counter(), 0, []
-    for step in config.eval_steps:
-        callback = StepReportCallback(reporter, task.total_steps, offset=done)
-        model.learn(step - done, reset_num_timesteps=done == 0, callback=callback)
+    evaluations, actor_start = set(config.eval_steps), _actor_parameters(model)
+    for step in sorted(evaluations | ({config.critic_warmup} if config.critic_warmup else set())):
+        with _actor_held(model, done < config.critic_warmup):
+            callback = StepReportCallback(reporter, task.total_steps, offset=done)
+            model.learn(step - done, reset_num_timesteps=done == 0, callback=callback)
+        if step == config.critic_warmup and not all(map(th.equal, actor_start, _actor_parameters(model))):
+            raise RuntimeError("the critic warm-up changed the actor's parameters; this is a bug")
         done = step
-        curve.append({"step": step, **_evaluate(config, model, changed=True)})
+        if step in evaluations:
+            curve.append({"step": step, **_evaluate(config, model, changed=changed)})
     trunk_unchanged = all(th.equal(trunk[name], value) for name, value in trunk_state(model.actor).items())
-    if task.arm == "head_only" and not trunk_unchanged:
+    if CONTROL_ARMS.get(task.arm, task.arm) == "head_only" and not trunk_unchanged:
         raise RuntimeError("head-only fine-tuning changed the actor's trunk; this is a bug")
     return {
         "arm": task.arm,
@@ -241,3 +250,21 @@ def _fine_tune(task: CellTask, path: Path, reporter: StepReporter) -> dict[str, 
         "trunk_unchanged": trunk_unchanged,
         "wall_s": time.perf_counter() - start,
     }
+
+
+def _actor_parameters(model: Any) -> list[th.Tensor]:
+    return [value.detach().clone() for value in model.actor.parameters()]
+
+
+@contextmanager
+def _actor_held(model: Any, hold: bool) -> Iterator[None]:
+    """While ``hold``, no actor parameter takes a gradient, so SB3's train step updates the critic only (and
+    SAC's entropy coefficient; CrossQ's normalisation statistics still move)."""
+    flags = [(value, value.requires_grad) for value in model.actor.parameters()] if hold else []
+    for value, _ in flags:
+        value.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for value, flag in flags:
+            value.requires_grad_(flag)

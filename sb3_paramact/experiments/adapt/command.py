@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -37,7 +38,6 @@ from sb3_paramact.common.atomic import atomic_write_text
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
 from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
 from sb3_paramact.experiments.adapt.cells import (
-    FINE_TUNING_ARMS,
     CellTask,
     PretrainTask,
     execute_cell,
@@ -104,6 +104,34 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_at_least("--adapt-learning-starts", 0),
         help="steps collected before fine-tuning updates begin",
     )
+    recipe = parser.add_argument_group(
+        "fine-tuning recipe and design", "defaults: the preset's (none of them for default and quick)"
+    )
+    recipe.add_argument(
+        "--adapt-learning-rate",
+        type=_positive_float("--adapt-learning-rate"),
+        help="learning rate of the actor and critic (and SAC's entropy coefficient) while adapting; "
+        "default: the model's own",
+    )
+    recipe.add_argument(
+        "--critic-warmup",
+        type=_int_at_least("--critic-warmup", 0),
+        help="first adaptation steps in which the actor is held and only the critic learns from the new "
+        "actuator's data (0: none); must exceed --adapt-learning-starts",
+    )
+    recipe.add_argument(
+        "--test-episodes",
+        type=_int_at_least("--test-episodes", 1),
+        help="fresh test episodes per evaluation, on reset seeds disjoint from every compare grid's selection "
+        "and test episodes (instead of --eval-episodes of compare's test episodes); the report is then paired",
+    )
+    recipe.add_argument(
+        "--control",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also run each fine-tuning arm's recipe with the actuator unchanged (control_head_only, "
+        "control_full): does the recipe alone keep the reward?",
+    )
     group = parser.add_argument_group(
         "actuator change",
         "one number for all actuators or a comma list, one per actuator (see ActuatorResponseWrapper)",
@@ -130,6 +158,19 @@ def _int_at_least(name: str, minimum: int) -> Any:
             raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def _positive_float(name: str) -> Any:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
         return value
 
     return parse
@@ -224,7 +265,7 @@ def run_experiment(
                 continue
             cells += [
                 CellTask(config, variant, seed, arm, source.read_bytes(), _model_name(config, variant, seed, source))
-                for arm in ("baseline", *FINE_TUNING_ARMS)
+                for arm in config.cell_arms
             ]
     set_aside_stale_cells(cells, store, sys.stderr)
     result: GridResult = run_tasks(cells, execute_cell, store, **common)

@@ -14,12 +14,12 @@ from sb3_paramact.common.extras import require_env
 from sb3_paramact.common.safe_load import file_algorithms
 from sb3_paramact.common.wrappers import ActuatorResponseWrapper, parse_per_actuator
 from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
-from sb3_paramact.experiments.adapt.presets import PRESETS
+from sb3_paramact.experiments.adapt.presets import PRESETS, AdaptPreset
 from sb3_paramact.experiments.common.options import parse_variants
-from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.records import COMPARE_RECORD_KIND, check_folder_of, open_compare_store
 from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
-from sb3_paramact.experiments.common.seeds import TEST_SEED_BASE
+from sb3_paramact.experiments.common.seeds import ADAPT_TEST_SEED_BASE, TEST_SEED_BASE
+from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.heads.options import HEAD_VARIANTS
 from sb3_paramact.zoo.building import check_buildable
 from sb3_paramact.zoo.registry import known_envs
@@ -99,11 +99,14 @@ def _given_models(paths: list[Path], algo: str, probe: gym.Env) -> dict[str, str
     return models
 
 
-def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[str, dict[str, str]]]:
+def _grid_models(
+    directory: Path, algo: str, probe: gym.Env, used: set[int] | None = None
+) -> dict[str, dict[str, dict[str, str]]]:
     """Variant -> seed -> best model of every finished ``compare`` run of ``algo`` on ``--env`` in ``directory``,
     named by its path relative to ``directory`` (``file``) and its SHA-256 as the run's record vouches for it,
     so that a configuration says the same on every machine and in every clone.
 
+    :param used: Filled with the reset seeds of the episodes that selected and tested those runs' models
     :raises ValueError: if the folder holds no such run, or two runs of one variant and seed (two budgets)
     """
     option = f"--models-from {str(directory)!r}"
@@ -133,6 +136,9 @@ def _grid_models(directory: Path, algo: str, probe: gym.Env) -> dict[str, dict[s
         if _checked_variant(best, algo, probe, option) != variant:
             raise ValueError(f"{option}: {best} is not a {variant!r} model, as its record says")
         digest = {**record["files"], **record.get("artifacts", {})}[relative]
+        if used is not None:
+            spec = RunSpec.from_dict(config)  # compare's own rule for the seeds of its episodes
+            used.update(spec.eval_seeds, spec.test_seeds)
         found.setdefault(variant, {})[seed] = {"file": relative, "sha256": digest}
     if not found:
         raise ValueError(f"{option} has no finished {algo} runs on {env_id} of the variants {list(HEAD_VARIANTS)}")
@@ -171,11 +177,17 @@ PRESET_OPTIONS: tuple[str, ...] = (
     "adapt_steps",
     "eval_every",
     "adapt_learning_starts",
+    "adapt_learning_rate",
+    "critic_warmup",
+    "test_episodes",
+    "control",
 )
 
 
-def _preset(args: argparse.Namespace) -> Preset:
-    return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
+def _preset(args: argparse.Namespace) -> AdaptPreset:
+    preset = PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
+    assert isinstance(preset, AdaptPreset)  # dataclasses.replace keeps the class
+    return preset
 
 
 def older_layout(config: dict[str, Any]) -> bool:
@@ -217,13 +229,18 @@ def resolve_config(args: argparse.Namespace) -> AdaptConfig:
     try:
         response = _response(args, probe)
         models = _given_models(args.model or [], algo, probe)
-        grid = _grid_models(args.models_from, algo, probe) if args.models_from else {}
+        grid_seeds: set[int] = set()
+        grid = _grid_models(args.models_from, algo, probe, grid_seeds) if args.models_from else {}
     finally:
         probe.close()
     if models or grid:
         _refuse_pretraining_settings(args, "--model" if models else "--models-from")
     if preset.eval_every > preset.adapt_steps:
         raise ValueError(f"--eval-every ({preset.eval_every}) must not exceed --adapt-steps ({preset.adapt_steps})")
+    _check_recipe(preset)
+    episodes, test_seeds = _test_episodes(args, preset)
+    if preset.test_episodes is not None and grid_seeds & set(test_seeds):
+        raise ValueError(f"--test-episodes' seeds {_span(test_seeds)} overlap the episodes of --models-from's runs")
     variants = _variants(args, set(models) | set(grid))
     seeds = _grid_seeds(grid, variants, args.seeds) if grid else list(preset.seeds)
 
@@ -248,11 +265,45 @@ def resolve_config(args: argparse.Namespace) -> AdaptConfig:
         eval_every=preset.eval_every,
         eval_steps=tuple(eval_points(preset.adapt_steps, preset.eval_every)),
         adapt_learning_starts=preset.adapt_learning_starts,
-        eval_episodes=preset.eval_episodes,
-        # compare's test episodes, not its checkpoint-selection ones: a grid's best model scores high on those.
-        eval_seeds=tuple(TEST_SEED_BASE + i for i in range(preset.eval_episodes)),
+        eval_episodes=episodes,
+        eval_seeds=test_seeds,
         max_steps=preset.max_steps or spec_steps or 1000,
         preset=args.preset,
         # Only the models adapted: the folder may hold more seeds, and gain more later.
         grid_models={v: {str(s): grid[v][str(s)] for s in seeds} for v in variants} if grid else None,
+        adapt_learning_rate=preset.adapt_learning_rate,
+        critic_warmup=preset.critic_warmup,
+        control=preset.control,
+        fresh_test_episodes=preset.test_episodes is not None,
     )
+
+
+def _check_recipe(preset: AdaptPreset) -> None:
+    """Refuse a critic warm-up that would do nothing (no update before it) or hold the actor throughout."""
+    warmup, starts, steps = preset.critic_warmup, preset.adapt_learning_starts, preset.adapt_steps
+    if warmup and not starts < warmup < steps:
+        raise ValueError(
+            f"--critic-warmup ({warmup}) must exceed --adapt-learning-starts ({starts}), where updates begin, and "
+            f"stay below --adapt-steps ({steps}), or be 0 (none)"
+        )
+
+
+def _test_episodes(args: argparse.Namespace, preset: AdaptPreset) -> tuple[int, tuple[int, ...]]:
+    """The episodes of each evaluation and their reset seeds.
+
+    ``--test-episodes N``: ``adapt``'s own seeds ``ADAPT_TEST_SEED_BASE + j``, which no compare run selected or
+    tested on. Else ``--eval-episodes`` of compare's test seeds, not its checkpoint-selection ones: a grid's best
+    model scores high on those.
+    """
+    if preset.test_episodes is None:
+        return preset.eval_episodes, tuple(TEST_SEED_BASE + i for i in range(preset.eval_episodes))
+    if args.eval_episodes is not None:
+        raise ValueError(
+            f"give --test-episodes (fresh episodes; {preset.test_episodes} with --preset {args.preset}) or "
+            "--eval-episodes (compare's test episodes), not both"
+        )
+    return preset.test_episodes, tuple(ADAPT_TEST_SEED_BASE + j for j in range(preset.test_episodes))
+
+
+def _span(seeds: tuple[int, ...]) -> str:
+    return f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])

@@ -13,7 +13,8 @@ from matplotlib.legend_handler import HandlerTuple
 
 from sb3_paramact.common.atomic import atomic_write_bytes, atomic_write_text
 from sb3_paramact.common.plotting import png_bytes
-from sb3_paramact.experiments.adapt.adapt_config import AdaptConfig
+from sb3_paramact.experiments.adapt.adapt_config import CONTROL_ARMS, AdaptConfig
+from sb3_paramact.experiments.adapt.analysis import analysis_lines
 from sb3_paramact.experiments.adapt.cells import ARMS
 from sb3_paramact.experiments.common.records import RunStore
 from sb3_paramact.experiments.stats import MeanStd, t_interval
@@ -32,6 +33,10 @@ def result_rows(config: AdaptConfig, store: RunStore) -> list[dict[str, Any]]:
                 rows.append({**key, "arm": "no_adaptation", "adapt_step": step, **_row(base["after"])})
             for arm in ("head_only", "full"):
                 rows.append({**key, "arm": arm, "adapt_step": 0, **_row(base["after"])})
+                for point in store.load(f"{variant}__seed{seed}__{arm}")["curve"]:
+                    rows.append({**key, "arm": arm, "adapt_step": point["step"], **_row(point)})
+            for arm in CONTROL_ARMS if config.control else ():
+                rows.append({**key, "arm": arm, "adapt_step": 0, **_row(base["before"])})  # the actuator unchanged
                 for point in store.load(f"{variant}__seed{seed}__{arm}")["curve"]:
                     rows.append({**key, "arm": arm, "adapt_step": point["step"], **_row(point)})
     return rows
@@ -69,7 +74,9 @@ def _mean_std(values: list[float]) -> str:
 def summary_table(config: AdaptConfig, rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> str:
     """A Markdown table: per variant, the reward before, right after and at the end of each arm.
 
-    Each entry is the mean over seeds (± standard deviation over seeds) of the mean test reward.
+    Each entry is the mean over seeds (± standard deviation over seeds) of the mean test reward. Then, for a
+    configuration with the recipe, control arms or fresh test episodes (:attr:`AdaptConfig.designed`), the
+    control arms and the paired analysis; else each arm's Student-t intervals at each step, as before them.
     """
     final = config.adapt_steps
     lines = [
@@ -101,7 +108,42 @@ def summary_table(config: AdaptConfig, rows: list[dict[str, Any]], records: list
             f"{counts.get('head_only', '-')} / {counts.get('full', '-')} actor params |"
         )
     lines += ["", "The critic trains in both fine-tuning arms; 'no adaptation' keeps the weights unchanged."]
+    if config.designed:
+        return "\n".join([*lines, *_design_lines(config, rows), "", *analysis_lines(config, rows)])
     return "\n".join([*lines, "", *_interval_table(config, rows)])
+
+
+def _design_lines(config: AdaptConfig, rows: list[dict[str, Any]]) -> list[str]:
+    """The recipe, the test episodes and, with control arms, their reward at the last step."""
+    rate = "the model's own" if config.adapt_learning_rate is None else f"{config.adapt_learning_rate:g}"
+    warmup = f"the first {config.critic_warmup} train the critic only" if config.critic_warmup else "no critic warm-up"
+    seeds = config.eval_seeds
+    where = "fresh" if config.fresh_test_episodes else "compare's test"
+    lines = [
+        "",
+        f"Recipe: learning rate {rate}; {warmup}; a fresh replay buffer. Test episodes: {where} seeds "
+        f"{seeds[0]}..{seeds[-1]}, the same for every arm, variant and seed.",
+    ]
+    if not config.control:
+        return lines
+    lines += [
+        "",
+        "Control arms (the same recipe, the actuator unchanged): mean test reward over seeds (± sd) at step "
+        f"{config.adapt_steps}, beside the reward before.",
+        "",
+        "| variant | before | control head-only | control full |",
+        "|---|---|---|---|",
+    ]
+    for variant in config.variants:
+        before = _at(rows, variant, "before_change", 0)
+        control = [_at(rows, variant, arm, config.adapt_steps) for arm in CONTROL_ARMS]
+        lines.append(f"| {variant} | " + " | ".join(_mean_std(v) for v in [before, *control]) + " |")
+    return lines
+
+
+def _at(rows: list[dict[str, Any]], variant: str, arm: str, step: int) -> list[float]:
+    """The per-seed mean test rewards of ``variant`` and ``arm`` at ``step``."""
+    return [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == arm and r["adapt_step"] == step]
 
 
 def _interval_table(config: AdaptConfig, rows: list[dict[str, Any]]) -> list[str]:
@@ -138,6 +180,8 @@ ARM_STYLES = {
     "no_adaptation": ("tab:gray", "no adaptation"),
     "head_only": ("tab:blue", "head-only"),
     "full": ("tab:red", "full"),
+    "control_head_only": ("tab:cyan", "control head-only (actuator unchanged)"),
+    "control_full": ("tab:orange", "control full (actuator unchanged)"),
 }
 
 
@@ -149,13 +193,14 @@ def adapt_figure(config: AdaptConfig, rows: list[dict[str, Any]]) -> Figure:
     axes = fig.subplots(1, len(variants), sharey=True, squeeze=False)[0]
     handles: list[Any] = []
     labels: list[str] = []
+    arms = (*ARMS, *CONTROL_ARMS) if config.control else ARMS
     for ax, variant in zip(axes, variants):
         before = [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == "before_change"]
         line = ax.axhline(float(np.mean(before)), color="black", linestyle="--", linewidth=1)
         if not handles:
             handles.append(line)
             labels.append(f"before the change: mean over {n_seeds} seeds")
-        for arm in ARMS:
+        for arm in arms:
             steps = sorted({r["adapt_step"] for r in rows if r["variant"] == variant and r["arm"] == arm})
             per_step = [
                 [r["reward_mean"] for r in rows if r["variant"] == variant and r["arm"] == arm and r["adapt_step"] == s]
@@ -168,7 +213,7 @@ def adapt_figure(config: AdaptConfig, rows: list[dict[str, Any]]) -> Figure:
                 band = ax.fill_between(steps, [min(v) for v in per_step], [max(v) for v in per_step], color=colour,
                                        alpha=0.15, lw=0)  # fmt: skip
                 handle, label = (mean, band), f"{label}: mean over {n_seeds} seeds (band: lowest to highest seed)"
-            if len(handles) < len(ARMS) + 1:
+            if len(handles) < len(arms) + 1:
                 handles.append(handle)
                 labels.append(label)
         ax.set_title(f"{HEAD_VARIANTS[variant]}", fontsize=9)
