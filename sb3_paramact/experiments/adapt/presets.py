@@ -25,8 +25,6 @@ class AdaptPreset(Preset):
     control: bool = False
 
 
-#: One seed of one variant of ``paper-lite-40`` (five cells) took 31 s here with 1000 adaptation steps and 10
-#: test episodes per evaluation; see ``docs/actuator-lab.md`` for the measurement.
 PRESETS: dict[str, AdaptPreset] = {
     "default": AdaptPreset(
         description="the registry's training budget, then 5000 adaptation steps evaluated every 1000 "
@@ -52,8 +50,10 @@ PRESETS: dict[str, AdaptPreset] = {
     "paper-lite-40": AdaptPreset(
         description="the declared design (issue 47), for --models-from results/paper-lite: every seed of the "
         "grid, 5000 adaptation steps at learning rate 1e-4 of which the first 1500 train the critic only, 100 "
-        "fresh test episodes per evaluation, control arms; about ESTIMATE",
-        seeds=(1, 2, 3),
+        "fresh test episodes per evaluation, control arms; about 10 core-hours for 40 seeds of both heads (6 to 16 "
+        "as the test episodes run short or to 1000 steps; measured: 8.4 ms per adaptation step, 0.33 ms per "
+        "test-episode step)",
+        seeds=tuple(range(40)),
         eval_episodes=100,
         max_steps=None,
         adapt_steps=5000,
