@@ -14,6 +14,12 @@ Both fine-tuning arms start from the same saved weights and optimizer state, wit
 ``--adapt-learning-starts`` and the same seed. Test episodes use the same seeds everywhere: ``compare``'s
 test seeds, disjoint from the episodes that chose a grid's best checkpoint (``--models-from``).
 
+``--adapt-learning-rate`` and ``--critic-warmup`` set the fine-tuning recipe; ``--control`` adds control arms,
+the same recipe on the unchanged actuator; ``--test-episodes`` measures on ``adapt``'s own episodes, disjoint
+from every episode of the ``--models-from`` grid. With any of them the summary is paired
+(:mod:`~sb3_paramact.experiments.adapt.analysis`) and judges the declared contrast
+(:mod:`~sb3_paramact.experiments.adapt.claims`).
+
 Outputs in ``--out``: ``results.csv`` (one row per variant, seed, arm and adaptation step), ``summary.md``
 (the table printed at the end), ``adapt.png``, ``config.json``, ``models/`` (the pre-trained models) and
 ``records/`` (one checksummed JSON record per finished pre-training and cell, with the full configuration,
