@@ -236,3 +236,17 @@ def test_a_tiny_run_with_the_recipe_control_arms_and_fresh_test_episodes(tmp_pat
     assert "## Paired tests (secondary)" in summary and "Holm-adjusted over these 12 tests" in summary
     assert "| param: control_full vs before | reward | 1 |" in summary
     assert "Test episodes: fresh seeds 2000000..2000001" in summary
+
+
+@pytest.mark.parametrize("algo", ["sac", "crossq"])
+def test_the_critic_warmup_holds_the_actor_of_stochastic_heads(tmp_path: Path, algo: str) -> None:
+    argv = ["--preset", "quick", "--algo", algo, "--variants", "param", "--gain", "0.5", "--critic-warmup", "100",
+            "--control", "--workers", "1", "--out", str(tmp_path)]  # fmt: skip
+    result = main(argv)
+    assert result == 0  # the cells check that the warm-up left every actor parameter as it was
+    with (tmp_path / "results.csv").open() as file:
+        at = {(r["arm"], int(r["adapt_step"])): float(r["reward_mean"]) for r in csv.DictReader(file)}
+    if algo == "sac":  # CrossQ's normalisation statistics move in the warm-up, so its actions may too
+        assert at[("head_only", 100)] == at[("full", 100)] == at[("no_adaptation", 0)]
+        assert at[("control_full", 100)] == at[("before_change", 0)]
+    assert {arm for arm, _ in at} >= {"control_head_only", "control_full"}
