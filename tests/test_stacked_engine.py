@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3 import DDPG, PPO, TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
@@ -210,8 +210,8 @@ def test_numpy_streams_keep_the_gaussian_cache() -> None:
 
 
 def test_what_the_engine_cannot_run_is_refused_by_name() -> None:
-    with pytest.raises(NotStackable, match="TD3 and DDPG"):
-        StackedEngine([SAC("MlpPolicy", "Pendulum-v1")], SeedStreams())
+    with pytest.raises(NotStackable, match="not yet TQC or CrossQ; got PPO"):
+        StackedEngine([PPO("MlpPolicy", "Pendulum-v1")], SeedStreams())
     with pytest.raises(ValueError, match="batch_size"):
         StackedEngine.build(lambda s: _model("td3", "MlpPolicy", s, batch_size=32 + s), [0, 1])
     with pytest.raises(NotStackable, match="gradient_steps"):

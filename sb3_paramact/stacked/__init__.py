@@ -1,14 +1,17 @@
-"""Many seeds in one process: N TD3/DDPG models trained together, each equal to its own SB3 ``learn``.
+"""Many seeds in one process: N TD3/DDPG or SAC models trained together, each equal to its own SB3 ``learn``.
 
 :class:`StackedEngine` runs SB3's collection per seed and one update over the seeds' stacked parameters
-(:class:`StackedTD3`); each seed keeps its own random streams, environment, buffer and callbacks, and its model
-is an ordinary SB3 model throughout. ``docs/stacked-seeds.md`` says how far it stays equal to SB3 and how fast it is.
+(:class:`StackedTD3`, :class:`StackedSAC`); each seed keeps its own random streams, environment, buffer and
+callbacks, and its model is an ordinary SB3 model throughout. ``docs/stacked-seeds.md`` says how far it stays
+equal to SB3 and how fast it is.
 """
 
 from sb3_paramact.stacked.engine import ENGINE_NAME, StackedEngine
+from sb3_paramact.stacked.groups import check_stackable
 from sb3_paramact.stacked.modules import NotStackable, StackedModule
+from sb3_paramact.stacked.sac_update import StackedSAC
 from sb3_paramact.stacked.streams import SeedStreams
-from sb3_paramact.stacked.update import StackedTD3, check_stackable
+from sb3_paramact.stacked.update import StackedTD3
 
 __all__ = [
     "ENGINE_NAME",
@@ -16,6 +19,7 @@ __all__ = [
     "SeedStreams",
     "StackedEngine",
     "StackedModule",
+    "StackedSAC",
     "StackedTD3",
     "check_stackable",
 ]

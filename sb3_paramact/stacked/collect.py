@@ -1,49 +1,48 @@
 """SB3's ``collect_rollouts`` for N seeds at once, with one stacked forward pass for all their actions.
 
 SB3's loop acts for one model at a time (``predict``: a forward pass of one observation); here the actions of
-all seeds past their warm-up come from one pass of the stacked actor, and everything after the forward pass
-is SB3's own code per model: action scaling, exploration noise, ``env.step``, the callbacks (with the locals
+all seeds past their warm-up come from one pass of the stacked actor (SAC's: its Gaussians, each seed's sample
+then drawn from its own stream as ``predict`` draws it), and everything after the forward pass is SB3's own
+code per model: action scaling, exploration noise, ``env.step``, the callbacks (with the locals
 that SB3's loop gives them), the info buffer, ``_store_transition``, progress, episode counting and the log
 dumps, in SB3 2.x's order. ``StackedEngine(batched_actions=False)`` calls SB3's ``collect_rollouts`` instead.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_paramact.stacked.modules import StackedModule, actor_forward
 from sb3_paramact.stacked.streams import SeedStreams
 
 
-def stacked_actions(models: Sequence[TD3], actor: StackedModule) -> np.ndarray:
-    """Every model's deterministic action for its last observation, as ``predict`` returns it: ``(N, 1, *shape)``.
+def as_predicted(model: OffPolicyAlgorithm, action: np.ndarray) -> np.ndarray:
+    """An actor's output for one observation as ``predict`` returns it: ``(1, *shape)`` in the action space's
+    units (unscaled from [-1, 1], or clipped to the bounds for an actor without a squash), in the model's float32."""
+    space = model.action_space
+    assert isinstance(space, spaces.Box)
+    action = action.reshape((-1, *space.shape))
+    if model.policy.squash_output:
+        return model.policy.unscale_action(action)  # type: ignore[no-any-return]
+    return np.clip(action, space.low, space.high)  # type: ignore[no-any-return]
 
-    The actions are in the action space's units (unscaled from the actor's [-1, 1], or clipped to the bounds
-    for an actor without a squash), each in its model's own ``float32``.
-    """
+
+def stacked_actions(models: Sequence[TD3], actor: StackedModule) -> np.ndarray:
+    """Every model's deterministic action for its last observation, as ``predict`` returns it: ``(N, 1, *shape)``."""
     obs = th.as_tensor(np.stack([m._last_obs for m in models]))  # type: ignore[misc]
     with th.no_grad():
         raw = actor_forward(actor.template, actor.params, obs).cpu().numpy()
-    shape = models[0].action_space.shape
-    actions = []
-    for model, action in zip(models, raw, strict=True):
-        action = action.reshape((-1, *shape))  # type: ignore[misc]
-        if model.policy.squash_output:
-            actions.append(model.policy.unscale_action(action))
-        else:
-            space = model.action_space
-            assert isinstance(space, spaces.Box)
-            actions.append(np.clip(action, space.low, space.high))
-    return np.stack(actions)
+    return np.stack([as_predicted(model, action) for model, action in zip(models, raw, strict=True)])
 
 
-def _policy_action(model: TD3, unscaled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _policy_action(model: OffPolicyAlgorithm, unscaled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``_sample_action`` after its ``predict``: scale to [-1, 1], add the exploration noise, unscale."""
     scaled = model.policy.scale_action(unscaled)
     if model.action_noise is not None:
@@ -59,7 +58,7 @@ class Rollout:
     :param log_interval: Episodes between two log dumps
     """
 
-    def __init__(self, model: TD3, callback: BaseCallback, log_interval: int | None) -> None:
+    def __init__(self, model: OffPolicyAlgorithm, callback: BaseCallback, log_interval: int | None) -> None:
         self.model, self.callback, self.log_interval = model, callback, log_interval
         self.num_collected_steps = 0
         self.num_collected_episodes = 0
@@ -121,12 +120,17 @@ class Rollout:
         self.callback.on_rollout_end()
 
 
+#: One collection step's actions: one stacked pass over the models' last observations, whose result gives model
+#: ``j``'s action as ``predict`` returns it; it is called in seed ``j``'s streams (SAC draws its noise there).
+StepActions = Callable[[], Callable[[int], np.ndarray]]
+
+
 def collect(
-    models: Sequence[TD3],
+    models: Sequence[OffPolicyAlgorithm],
     seeds: Sequence[int],
     streams: SeedStreams,
     callbacks: Sequence[BaseCallback],
-    actor: StackedModule,
+    step_actions: StepActions,
     log_interval: int | None,
 ) -> set[int]:
     """One ``collect_rollouts`` (``train_freq`` steps) of every model; returns the seeds whose callback stopped.
@@ -135,7 +139,7 @@ def collect(
     :param seeds: Their indices in ``streams``
     :param streams: The seeds' random streams
     :param callbacks: Their callbacks
-    :param actor: The stacked actor of exactly these models
+    :param step_actions: The actions of exactly these models (their group's ``step_actions``)
     :param log_interval: Episodes between two log dumps
     """
     steps = models[0].train_freq.frequency  # type: ignore[union-attr]
@@ -145,14 +149,14 @@ def collect(
     for t in range(steps):
         # as in ``_sample_action``: past the warm-up, the action comes from the actor
         acting = [i not in stopped and m.num_timesteps >= m.learning_starts for m, i in zip(models, seeds, strict=True)]
-        actions = stacked_actions(models, actor) if any(acting) else None
+        actions = step_actions() if any(acting) else None
         for j, (model, i, callback) in enumerate(zip(models, seeds, callbacks, strict=True)):
             if i in stopped:
                 continue
             with streams.active(i):
                 rollout = rollouts[j] = Rollout(model, callback, log_interval) if t == 0 else rollouts[j]
                 assert rollout is not None
-                if not rollout.step(actions[j] if actions is not None and acting[j] else None):
+                if not rollout.step(actions(j) if actions is not None and acting[j] else None):
                     stopped.add(i)
                 elif t == steps - 1:
                     rollout.end()

@@ -1,11 +1,12 @@
-"""Train N seeds of one TD3/DDPG setting together: SB3's own data collection per seed, one stacked update.
+"""Train N seeds of one TD3/DDPG/SAC setting together: SB3's own data collection per seed, one stacked update.
 
 Each seed is an ordinary SB3 model with its own environment, replay buffer, action noise, logger and callbacks,
 built as SB3 builds it (``seed=s``). :class:`StackedEngine` runs SB3's ``learn`` loop for all of them at once:
 each model collects its ``train_freq`` steps with SB3's ``collect_rollouts`` (its callbacks run there, so they
-evaluate, log and save as they do under ``learn``), then one :class:`~sb3_paramact.stacked.update.StackedTD3`
-update trains every seed, and the new weights go back into the models. Every piece of work of seed ``s`` runs
-with seed ``s``'s global random streams (:class:`~sb3_paramact.stacked.streams.SeedStreams`).
+evaluate, log and save as they do under ``learn``), then one stacked update of their algorithm
+(:mod:`~sb3_paramact.stacked.groups`: TD3's or SAC's) trains every seed, and the new weights go back into the
+models. Every piece of work of seed ``s`` runs with seed ``s``'s global random streams
+(:class:`~sb3_paramact.stacked.streams.SeedStreams`).
 
 Callbacks may read, change and save the models, as under ``learn``: the update starts from the models' weights
 and ``requires_grad`` flags (a lock schedule) and writes its results back into them. The actions of a rollout of
@@ -16,21 +17,22 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_paramact.stacked.allocator import keep_freed_memory
 from sb3_paramact.stacked.collect import collect
+from sb3_paramact.stacked.groups import check_models, make_group
 from sb3_paramact.stacked.streams import SeedStreams
-from sb3_paramact.stacked.update import StackedTD3, check_models
+from sb3_paramact.stacked.update import StackedGroup
 
 #: The name of this engine in ``compare``'s records; SB3's one-seed-per-process training is ``"sb3"``.
 ENGINE_NAME = "stacked"
 
 
 class StackedEngine:
-    """N TD3/DDPG models that train together; each ends as ``learn`` would leave it, up to float32 rounding.
+    """N TD3/DDPG or SAC models that train together; each ends as ``learn`` would leave it, up to float32 rounding.
 
     Make one with :meth:`build`, which builds each model and keeps the random streams its seeding left (building
     the next model reseeds the global generators, so models built elsewhere have lost theirs).
@@ -46,7 +48,7 @@ class StackedEngine:
 
     def __init__(
         self,
-        models: Sequence[TD3],
+        models: Sequence[OffPolicyAlgorithm],
         streams: SeedStreams,
         batched_actions: bool = True,
         tune_allocator: bool = True,
@@ -62,7 +64,7 @@ class StackedEngine:
     @classmethod
     def build(
         cls,
-        make_model: Callable[[int], TD3],
+        make_model: Callable[[int], OffPolicyAlgorithm],
         seeds: Sequence[int],
         batched_actions: bool = True,
         tune_allocator: bool = True,
@@ -95,7 +97,7 @@ class StackedEngine:
         log_interval: int = 4,
         tb_log_name: str | Sequence[str] = "run",
         reset_num_timesteps: bool = True,
-    ) -> list[TD3]:
+    ) -> list[OffPolicyAlgorithm]:
         """``model.learn(total_timesteps, callbacks[i], ...)`` for every model, together; returns the models.
 
         :param total_timesteps: Steps per seed
@@ -138,7 +140,7 @@ class StackedEngine:
             totals.append(total)
             lists.append(callback)
         active = list(range(n))
-        group = StackedTD3(self.models, self.streams)
+        group = make_group(self.models, self.streams)
         try:
             while True:
                 done = {i for i in active if self.models[i].num_timesteps >= totals[i]}
@@ -150,7 +152,7 @@ class StackedEngine:
                 models = [self.models[i] for i in active]
                 if self.batched_actions:
                     stopped = collect(
-                        models, active, self.streams, [lists[i] for i in active], group.actor, log_interval
+                        models, active, self.streams, [lists[i] for i in active], group.step_actions, log_interval
                     )
                 else:
                     stopped = self._collect(active, lists, log_interval)
@@ -168,10 +170,10 @@ class StackedEngine:
             with self.streams.active(i):
                 callback.on_training_end()
 
-    def _restack(self, group: StackedTD3, active: list[int]) -> StackedTD3:
+    def _restack(self, group: StackedGroup, active: list[int]) -> StackedGroup:
         """The group of the ``active`` seeds, from the models as ``group`` leaves them."""
         group.close()
-        return StackedTD3([self.models[i] for i in active], self.streams, active)
+        return make_group([self.models[i] for i in active], self.streams, active)
 
     def _collect(self, active: list[int], callbacks: list[BaseCallback], log_interval: int) -> set[int]:
         """Each active model's rollout by SB3's own ``collect_rollouts``; returns the seeds whose callback stopped."""

@@ -144,7 +144,23 @@ class StackedModule:
             raise ValueError("modules must hold at least one module")
         self.modules = list(modules)
         self.template = self.modules[0]
-        named = [dict(m.named_parameters()) for m in self.modules]
+        self._stack([dict(m.named_parameters()) for m in self.modules])
+
+    @classmethod
+    def of_tensors(cls, tensors: Sequence[Params]) -> StackedModule:
+        """The stack of N seeds' named tensors that belong to no module (SAC's ``log_ent_coef``).
+
+        :param tensors: Seed ``i``'s tensors by name, ``tensors[i]``; they are copied, not shared
+        :raises ValueError: if ``tensors`` is empty or their names or shapes differ
+        """
+        if not tensors:
+            raise ValueError("tensors must hold at least one seed's tensors")
+        stack = cls.__new__(cls)
+        stack.modules, stack.template = [], nn.Module()
+        stack._stack([dict(named) for named in tensors])
+        return stack
+
+    def _stack(self, named: list[Params]) -> None:
         shapes = {name: p.shape for name, p in named[0].items()}
         for i, params in enumerate(named[1:], start=1):
             if {name: p.shape for name, p in params.items()} != shapes:
@@ -157,7 +173,8 @@ class StackedModule:
             }
         #: Seed i's own parameters, in ``names`` order, and the stacked slices they are synced from.
         self._own: list[list[th.Tensor]] = [[params[name] for name in self.names] for params in named]
-        self._slices = [[self.params[name][i] for name in self.names] for i in range(len(self.modules))]
+        self._count = len(named)
+        self._slices = [[self.params[name][i] for name in self.names] for i in range(self._count)]
         #: Every seed's own parameters and slices in one list each: one copy call for the whole stack.
         self._all_own = [tensor for own in self._own for tensor in own]
         self._all_slices = [tensor for slices in self._slices for tensor in slices]
@@ -166,7 +183,7 @@ class StackedModule:
         self._flags: list[bool] | None = None
 
     def __len__(self) -> int:
-        return len(self.modules)
+        return self._count
 
     def trainable(self) -> list[th.Tensor]:
         """The stacked tensors that require a gradient (an optimizer's parameters)."""

@@ -1,14 +1,16 @@
-"""Every seed's replay batches and target noise for one stacked update, drawn as ``TD3.train`` draws them.
+"""Every seed's replay batches and noise for one stacked update, drawn as ``TD3.train`` or ``SAC.train`` draws them.
 
-Each seed draws its batch indices from its own numpy stream and its target noise from its own torch stream, in
-the order ``ReplayBuffer.sample`` and ``TD3.train`` draw them; the rows are then gathered straight into arrays
-stacked over seeds, instead of one ``ReplayBufferSamples`` of five tensors per seed and step stacked afterwards.
+Each seed draws its batch indices from its own numpy stream and its noise (TD3's target noise, SAC's actor
+samples: :class:`NoiseDraws`) from its own torch stream, in the order ``ReplayBuffer.sample`` and ``train`` draw
+them; the rows are then gathered straight into arrays stacked over seeds, instead of one ``ReplayBufferSamples``
+of five tensors per seed and step stacked afterwards.
 A buffer whose samples SB3 would normalise (a ``VecNormalize`` environment) is sampled by SB3's own ``sample``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -20,7 +22,7 @@ from sb3_paramact.stacked.streams import SeedStreams
 
 Batch = dict[str, th.Tensor]
 
-#: The fields of a stacked batch, each ``(N, batch_size, ...)``, and ``"noise"`` (the target noise).
+#: The replay fields of a stacked batch, each ``(N, batch_size, ...)``; the noise fields come from :class:`NoiseDraws`.
 FIELDS = ("observations", "actions", "next_observations", "dones", "rewards")
 
 
@@ -29,7 +31,7 @@ def replay_indices(buffer: ReplayBuffer, batch_size: int) -> np.ndarray:
 
     The same calls in the same order as SB3's ``ReplayBuffer.sample`` and ``_get_samples``, so that the stream
     is left as SB3 leaves it: its environment indices are drawn too, and dropped (the engine trains one
-    environment per seed, ``check_models``, so they are all 0).
+    environment per seed, ``check_settings``, so they are all 0).
     """
     if buffer.optimize_memory_usage and buffer.full:  # SB3 skips the row at ``pos``: its next_obs is gone
         batch_inds = (np.random.randint(1, buffer.buffer_size, size=batch_size) + buffer.pos) % buffer.buffer_size
@@ -77,53 +79,88 @@ class _Rows:
         }
 
 
+@dataclass(frozen=True)
+class NoiseDraws:
+    """The Gaussian noise an algorithm's ``train`` draws from the torch stream per gradient step, in its order.
+
+    :param fields: The batch fields the noise goes into, each ``(N, batch_size, n_actions)`` per step
+    :param draw: ``draw(model, out, j, steps)`` fills ``out[field][k, j]`` for every step ``k`` with model ``j``'s
+        noise, in the order its ``train`` draws it (run in that seed's streams)
+    """
+
+    fields: tuple[str, ...]
+    draw: Callable[[Any, dict[str, th.Tensor], int, int], None]
+
+
+def _td3_noise(model: TD3, out: dict[str, th.Tensor], j: int, steps: int) -> None:
+    for k in range(steps):
+        out["noise"][k, j].normal_(0, model.target_policy_noise)
+
+
+#: TD3's target policy noise, ``"noise"``.
+TD3_NOISE = NoiseDraws(("noise",), _td3_noise)
+
+
 def draw_batches(
-    models: Sequence[TD3], seeds: Sequence[int], streams: SeedStreams, gradient_steps: int, batch_size: int
+    models: Sequence[Any],
+    seeds: Sequence[int],
+    streams: SeedStreams,
+    gradient_steps: int,
+    batch_size: int,
+    noise: NoiseDraws = TD3_NOISE,
 ) -> list[Batch]:
-    """Each gradient step's batch and target noise, stacked over the models, each drawn from its seed's streams.
+    """Each gradient step's batch and noise, stacked over the models, each drawn from its seed's streams.
 
     Within a seed numpy (the replay indices) and torch (the noise) draw from separate generators, so drawing a
-    call's batches first and its noises next gives each generator the sequence ``TD3.train`` gives it.
+    call's batches first and its noises next gives each generator the sequence ``train`` gives it.
 
     :param models: The models, in the stack's order
     :param seeds: Their indices in ``streams``
     :param streams: The seeds' random streams
     :param gradient_steps: Batches per model
     :param batch_size: Rows per batch
+    :param noise: The noise that the models' ``train`` draws (TD3's target noise by default)
     """
     if any(model._vec_normalize_env is not None for model in models):
-        return _sb3_batches(models, seeds, streams, gradient_steps, batch_size)
-    buffers: list[ReplayBuffer] = [model.replay_buffer for model in models]  # type: ignore[misc]
+        return _sb3_batches(models, seeds, streams, gradient_steps, batch_size, noise)
+    buffers: list[ReplayBuffer] = [model.replay_buffer for model in models]
     rows = _Rows(buffers, gradient_steps, batch_size)
-    noise = th.empty_like(th.from_numpy(rows.actions))
+    noises = {field: th.empty_like(th.from_numpy(rows.actions)) for field in noise.fields}
     for j, (i, model, buffer) in enumerate(zip(seeds, models, buffers, strict=True)):
         with streams.active(i):
             for k in range(gradient_steps):
                 rows.gather(buffer, k, j, replay_indices(buffer, batch_size))
-            for k in range(gradient_steps):
-                noise[k, j].normal_(0, model.target_policy_noise)
-    fields = rows.tensors()
-    return [{**{name: tensor[k] for name, tensor in fields.items()}, "noise": noise[k]} for k in range(gradient_steps)]
+            noise.draw(model, noises, j, gradient_steps)
+    fields = {**rows.tensors(), **noises}
+    return [{name: tensor[k] for name, tensor in fields.items()} for k in range(gradient_steps)]
 
 
 def _sb3_batches(
-    models: Sequence[TD3], seeds: Sequence[int], streams: SeedStreams, gradient_steps: int, batch_size: int
+    models: Sequence[Any],
+    seeds: Sequence[int],
+    streams: SeedStreams,
+    gradient_steps: int,
+    batch_size: int,
+    noise: NoiseDraws,
 ) -> list[Batch]:
     """:func:`draw_batches` through SB3's own ``ReplayBuffer.sample`` (with its normalisation), seed by seed."""
     per_seed: list[list[Any]] = []
-    noises: list[list[th.Tensor]] = []
-    for i, model in zip(seeds, models, strict=True):
+    noises: dict[str, th.Tensor] = {}
+    for j, (i, model) in enumerate(zip(seeds, models, strict=True)):
         with streams.active(i):
             assert model.replay_buffer is not None
             batches = [
                 model.replay_buffer.sample(batch_size, env=model._vec_normalize_env) for _ in range(gradient_steps)
             ]
-            noises.append([b.actions.clone().normal_(0, model.target_policy_noise) for b in batches])
+            if not noises:
+                shape = (gradient_steps, len(models), *batches[0].actions.shape)
+                noises = {field: th.empty(shape, dtype=batches[0].actions.dtype) for field in noise.fields}
+            noise.draw(model, noises, j, gradient_steps)
         per_seed.append(batches)
     steps = []
     for k in range(gradient_steps):
         batch = [seed[k] for seed in per_seed]
         step = {field: th.stack([getattr(b, field) for b in batch]) for field in FIELDS}
-        step["noise"] = th.stack([seed[k] for seed in noises])
+        step.update({field: tensor[k] for field, tensor in noises.items()})
         steps.append(step)
     return steps

@@ -12,73 +12,71 @@ reads it) and when the group is closed.
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
+from sb3_paramact.stacked.collect import stacked_actions
 from sb3_paramact.stacked.modules import NotStackable, StackedModule, actor_forward, critic_forward
 from sb3_paramact.stacked.sampling import draw_batches
 from sb3_paramact.stacked.settings import check_alike
 from sb3_paramact.stacked.streams import SeedStreams
 
 
-def check_models(models: Sequence[Any], labels: Sequence[str] | None = None) -> None:
-    """Raise :class:`NotStackable` (a ``TypeError``) or ``ValueError`` unless ``models`` can train together.
+def _refusal(model: Any) -> str | None:
+    """Why the engine cannot train ``model``'s settings, or None (its algorithm is its group's to check)."""
+    if model.device.type != "cpu":
+        return (
+            f"the stacked engine runs on the CPU (each seed's random streams are the CPU generators' states), "
+            f"the model is on {model.device}: build it with device='cpu'"
+        )
+    if type(model.replay_buffer) is not ReplayBuffer:
+        return f"the stacked engine samples SB3's ReplayBuffer, got {type(model.replay_buffer).__name__}"
+    if model.n_envs != 1:
+        return f"the stacked engine trains one environment per seed, the model has n_envs={model.n_envs}"
+    if not isinstance(model.train_freq, TrainFreq) or model.train_freq.unit != TrainFrequencyUnit.STEP:
+        return f"the stacked engine needs train_freq in steps, the model has {model.train_freq}"
+    if model.gradient_steps < 0:
+        return (
+            f"the stacked engine needs a fixed gradient_steps (>= 0), the model has {model.gradient_steps} "
+            "(as many as the rollout's steps)"
+        )
+    batch_norm = ("actor_batch_norm_stats", "critic_batch_norm_stats", "batch_norm_stats")  # TD3's and SAC's
+    if any(getattr(model, name, None) for name in batch_norm):
+        return "the stacked engine does not run batch normalisation layers"
+    if model.use_sde:
+        return "the stacked engine does not run gSDE (use_sde=True): build the model with use_sde=False"
+    return None
+
+
+def check_settings(models: Sequence[Any], labels: Sequence[str] | None = None) -> None:
+    """Raise :class:`NotStackable` (a ``TypeError``) or ``ValueError`` unless models of a stackable algorithm
+    can train together: settings the engine runs, and alike.
 
     :param models: The models of one group
     :param labels: A name for each model in the messages (default: ``models[i]``), e.g. its seed
     """
     if not models:
-        raise ValueError("models must hold at least one TD3 or DDPG model")
-    for i, model in enumerate(models):
-        if not isinstance(model, TD3):
-            raise NotStackable(
-                f"the stacked engine trains TD3 and DDPG models, got models[{i}]: {type(model).__name__}"
-            )
-        if model.device.type != "cpu":
-            raise NotStackable(
-                f"the stacked engine runs on the CPU (each seed's random streams are the CPU generators' states), "
-                f"models[{i}] is on {model.device}: build it with device='cpu'"
-            )
-        if type(model.replay_buffer) is not ReplayBuffer:
-            raise NotStackable(
-                "the stacked engine samples SB3's ReplayBuffer, "
-                f"got {type(model.replay_buffer).__name__} in models[{i}]"
-            )
-        if model.n_envs != 1:
-            raise NotStackable(
-                f"the stacked engine trains one environment per seed, models[{i}] has n_envs={model.n_envs}"
-            )
-        if not isinstance(model.train_freq, TrainFreq) or model.train_freq.unit != TrainFrequencyUnit.STEP:
-            raise NotStackable(f"the stacked engine needs train_freq in steps, models[{i}] has {model.train_freq}")
-        if model.gradient_steps < 0:
-            raise NotStackable(
-                f"the stacked engine needs a fixed gradient_steps (>= 0), models[{i}] has {model.gradient_steps} "
-                "(as many as the rollout's steps)"
-            )
-        if model.actor_batch_norm_stats or model.critic_batch_norm_stats:
-            raise NotStackable("the stacked engine does not run batch normalisation layers")
+        raise ValueError("models must hold at least one model")
+    names = list(labels) if labels is not None else [f"models[{i}]" for i in range(len(models))]
+    for name, model in zip(names, models, strict=False):
+        refusal = _refusal(model)
+        if refusal is not None:
+            raise NotStackable(f"{refusal} ({name})")
     check_alike(models, labels)
 
 
-def check_stackable(model: Any) -> None:
-    """Raise :class:`NotStackable` (naming what) unless the engine can train ``model``: its settings, and one
-    stacked pass of its actor and critic."""
-    check_models([model])
-    streams = SeedStreams()
-    with SeedStreams.kept():
-        streams.capture()
-        group = StackedTD3([model], streams)
-        group.close()
-        obs = th.as_tensor(np.zeros((1, 1, *model.observation_space.shape), np.float32))
-        with th.no_grad():
-            actions = actor_forward(model.actor, group.actor.params, obs)
-            critic_forward(model.critic, group.critic.params, obs, actions)
+def _check_class(models: Sequence[Any], algorithm: type[Any], group: str) -> None:
+    """Refuse models that are not ``algorithm``'s (the update of another algorithm is another group's)."""
+    for i, model in enumerate(models):
+        if not isinstance(model, algorithm):
+            raise NotStackable(f"{group} trains {algorithm.__name__} models, got models[{i}]: {type(model).__name__}")
 
 
 def _stacked_optimizer(optimizer: th.optim.Optimizer, stack: StackedModule) -> th.optim.Optimizer:
@@ -157,8 +155,12 @@ class _OptimizerSync:
         self.own[i].param_groups[0]["lr"] = self.stacked.param_groups[0]["lr"]
 
 
-class StackedTD3:
-    """The actor, critic, targets and optimizers of N TD3/DDPG models, stacked, and their common update.
+class StackedGroup:
+    """What the stacked update of every algorithm shares: the models, their streams, the stacked optimizers that
+    follow the models' own, and the writing back into the models.
+
+    A subclass stacks its networks (:attr:`stacks`, each written back after an update), makes its optimizers
+    with :meth:`_follow_optimizers`, and brackets each update by :meth:`_start` and :meth:`_finish`.
 
     :param models: The models, built alike (:func:`~sb3_paramact.stacked.settings.check_alike`); their current
         weights and optimizer states are the starting point
@@ -166,34 +168,40 @@ class StackedTD3:
     :param seeds: The index in ``streams`` of each model (default: ``i`` for ``models[i]``)
     """
 
-    def __init__(self, models: Sequence[TD3], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
-        check_models(models)
+    #: The algorithm whose ``train`` the group runs (and its subclasses).
+    algorithm: ClassVar[type[OffPolicyAlgorithm]]
+
+    def __init__(self, models: Sequence[Any], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
+        _check_class(models, self.algorithm, type(self).__name__)
+        check_settings(models)
         self.seeds = list(range(len(models))) if seeds is None else list(seeds)
         if len(self.seeds) != len(models) or not all(0 <= i < len(streams) for i in self.seeds):
             raise ValueError(f"seeds {self.seeds} do not index {len(models)} models' streams in {len(streams)}")
         self.models = list(models)
         self.streams = streams
-        self.actor = StackedModule([m.actor for m in models])
-        self.actor_target = StackedModule([m.actor_target for m in models])
-        self.critic = StackedModule([m.critic for m in models])
-        self.critic_target = StackedModule([m.critic_target for m in models])
-        first = models[0]
-        self.actor_optimizer = _stacked_optimizer(first.actor.optimizer, self.actor)
-        self.critic_optimizer = _stacked_optimizer(first.critic.optimizer, self.critic)
-        self._optimizer_syncs = [
-            _OptimizerSync(self.actor_optimizer, self.actor, [m.actor.optimizer for m in models]),
-            _OptimizerSync(self.critic_optimizer, self.critic, [m.critic.optimizer for m in models]),
-        ]
-        for sync in self._optimizer_syncs:
-            sync.load_from_models()
+        #: Every stacked network, written back into the models after each update.
+        self.stacks: list[StackedModule] = []
+        #: The stacks that an optimizer trains (their ``requires_grad`` follows the models').
+        self.trained: list[StackedModule] = []
+        self._optimizer_syncs: list[_OptimizerSync] = []
+        self._own_optimizers: list[list[th.optim.Optimizer]] = [[] for _ in self.models]
         # The models' optimizer states are written when something reads them (``state_dict``: a save) or the group
         # closes: nothing else reads them between two updates, and they are most of the tensors to copy.
         self._stale: set[int] = set()
-        self._hooks = [
-            optimizer.register_state_dict_pre_hook(functools.partial(self._write_optimizers, i))
-            for i, model in enumerate(self.models)
-            for optimizer in (model.actor.optimizer, model.critic.optimizer)
-        ]
+        self._hooks: list[Any] = []
+
+    def _follow_optimizers(self, stack: StackedModule, own: Sequence[th.optim.Optimizer]) -> th.optim.Optimizer:
+        """The stacked optimizer of ``stack``, of ``own[0]``'s class and settings, started from the models' states
+        (``own[i]`` is model ``i``'s), whose state reaches them when read or when the group closes."""
+        optimizer = _stacked_optimizer(own[0], stack)
+        sync = _OptimizerSync(optimizer, stack, own)
+        sync.load_from_models()
+        self._optimizer_syncs.append(sync)
+        self.trained.append(stack)
+        for i, mine in enumerate(own):
+            self._own_optimizers[i].append(mine)
+            self._hooks.append(mine.register_state_dict_pre_hook(functools.partial(self._write_optimizers, i)))
+        return optimizer
 
     def _write_optimizers(self, i: int, *_: Any) -> None:
         """Bring model ``i``'s optimizers up to date with the stack (a no-op when they are)."""
@@ -209,10 +217,73 @@ class StackedTD3:
             hook.remove()
         self._hooks = []
 
-    def _follow_frozen(self) -> None:
-        """Give each stacked tensor the ``requires_grad`` of the models' (a lock schedule may change it)."""
-        for stack in (self.actor, self.critic):
+    def _start(self) -> None:
+        """Before an update: the models' learning rates (as ``train`` sets them) into the stacked optimizers, their
+        ``requires_grad`` flags and any weight a callback changed into the stacks."""
+        for model, own in zip(self.models, self._own_optimizers, strict=True):
+            model._update_learning_rate(own)
+        for sync in self._optimizer_syncs:
+            sync.stacked.param_groups[0]["lr"] = sync.own[0].param_groups[0]["lr"]
+        for stack in self.trained:  # a lock schedule may change them
             stack.follow_requires_grad()
+        for stack in self.stacks:
+            stack.copy_from_modules()  # as in train, a change a callback made to a model's weights counts
+
+    def _finish(self) -> None:
+        """After an update: the weights into the models; their optimizer states follow when read."""
+        for stack in self.stacks:
+            stack.copy_to_modules()
+        self._stale = set(range(len(self.models)))  # their learning rates are set: _start
+
+    def copy_to_models(self) -> None:
+        """Write the stacked weights and optimizer states into the models."""
+        for stack in self.stacks:
+            stack.copy_to_modules()
+        for i in range(len(self.models)):
+            self._write_optimizers(i)
+
+    def train(self, gradient_steps: int, batch_size: int) -> None:
+        """The algorithm's ``train(gradient_steps, batch_size)`` for every model."""
+        raise NotImplementedError
+
+    def step_actions(self) -> Callable[[int], np.ndarray]:
+        """The actions of one collection step: one stacked pass for every model's last observation; the result
+        gives model ``j``'s action as ``predict`` returns it, ``(1, *shape)``, called in seed ``j``'s streams."""
+        raise NotImplementedError
+
+    def probe(self, obs: th.Tensor) -> None:
+        """One stacked pass of the actor and the critic on ``obs`` ``(N, B, *obs_shape)`` (raises what cannot run)."""
+        raise NotImplementedError
+
+
+class StackedTD3(StackedGroup):
+    """The actor, critic, targets and optimizers of N TD3/DDPG models, stacked, and their common update.
+
+    :param models: The models, built alike (:func:`~sb3_paramact.stacked.settings.check_alike`); their current
+        weights and optimizer states are the starting point
+    :param streams: The models' random streams
+    :param seeds: The index in ``streams`` of each model (default: ``i`` for ``models[i]``)
+    """
+
+    algorithm = TD3
+
+    def __init__(self, models: Sequence[TD3], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
+        super().__init__(models, streams, seeds)
+        self.actor = StackedModule([m.actor for m in models])
+        self.actor_target = StackedModule([m.actor_target for m in models])
+        self.critic = StackedModule([m.critic for m in models])
+        self.critic_target = StackedModule([m.critic_target for m in models])
+        self.stacks = [self.actor, self.actor_target, self.critic, self.critic_target]
+        self.actor_optimizer = self._follow_optimizers(self.actor, [m.actor.optimizer for m in models])
+        self.critic_optimizer = self._follow_optimizers(self.critic, [m.critic.optimizer for m in models])
+
+    def step_actions(self) -> Callable[[int], np.ndarray]:
+        return stacked_actions(self.models, self.actor).__getitem__  # type: ignore[no-any-return]
+
+    def probe(self, obs: th.Tensor) -> None:
+        with th.no_grad():
+            actions = actor_forward(self.actor.template, self.actor.params, obs)
+            critic_forward(self.models[0].critic, self.critic.params, obs, actions)
 
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``TD3.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
@@ -220,16 +291,7 @@ class StackedTD3:
         first = self.models[0]
         # TD3.train also puts the policy in training mode: a no-op for the layers the engine runs (no batch
         # normalisation, no dropout), and a walk over every module per seed and step, so it is left out.
-        for model in self.models:
-            model._update_learning_rate([model.actor.optimizer, model.critic.optimizer])
-        for optimizer, own in (
-            (self.actor_optimizer, first.actor.optimizer),
-            (self.critic_optimizer, first.critic.optimizer),
-        ):
-            optimizer.param_groups[0]["lr"] = own.param_groups[0]["lr"]
-        self._follow_frozen()
-        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
-            stack.copy_from_modules()  # as in TD3.train, a change a callback made to a model's weights counts
+        self._start()
         actor, critic = first.actor, first.critic
         clip, delay = first.target_noise_clip, first.policy_delay
         actor_losses, critic_losses = [], []
@@ -268,9 +330,7 @@ class StackedTD3:
                 _polyak(self.critic, self.critic_target, first.tau)
                 _polyak(self.actor, self.actor_target, first.tau)
         self._log(n_updates, actor_losses, critic_losses)
-        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
-            stack.copy_to_modules()
-        self._stale = set(range(len(self.models)))  # their learning rates are set: _update_learning_rate above
+        self._finish()
 
     def _log(self, n_updates: int, actor_losses: list[th.Tensor], critic_losses: list[th.Tensor]) -> None:
         critic_means = th.stack(critic_losses).double().mean(dim=0).tolist() if critic_losses else []
@@ -282,13 +342,6 @@ class StackedTD3:
                 model.logger.record("train/actor_loss", float(np.float64(actor_means[i])))
             if critic_means:
                 model.logger.record("train/critic_loss", float(np.float64(critic_means[i])))
-
-    def copy_to_models(self) -> None:
-        """Write the stacked weights and optimizer states into the models."""
-        for stack in (self.actor, self.actor_target, self.critic, self.critic_target):
-            stack.copy_to_modules()
-        for i in range(len(self.models)):
-            self._write_optimizers(i)
 
 
 def _polyak(source: StackedModule, target: StackedModule, tau: float) -> None:
