@@ -152,3 +152,14 @@ def test_what_the_engine_cannot_run_for_sac_is_refused_by_name() -> None:
         with pytest.raises(NotStackable, match=f"not yet TQC or CrossQ; got {algorithm.__name__}"):
             StackedEngine([algorithm("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
     check_stackable(_model("ClassicTanhPolicy", 0))
+
+
+@pytest.mark.parametrize("algorithm", ["CAPSSAC", "CAPSTD3"])
+def test_a_subclass_with_its_own_train_is_refused_by_name(algorithm: str) -> None:
+    from sb3_paramact import caps
+
+    model = getattr(caps, algorithm)("ParamTanhPolicy", "Pendulum-v1", device="cpu")
+    with pytest.raises(NotStackable, match=f"{algorithm} has a train"):
+        check_stackable(model)
+    with pytest.raises(NotStackable, match=f"{algorithm} has a train"):
+        StackedEngine([model], SeedStreams())

@@ -25,10 +25,16 @@ GROUPS: tuple[type[StackedGroup], ...] = (StackedTD3, StackedSAC)
 def group_class(model: Any) -> type[StackedGroup]:
     """The stacked update of ``model``'s algorithm.
 
-    :raises NotStackable: for an algorithm the engine does not train (TQC, CrossQ, PPO, ...), naming it
+    :raises NotStackable: for an algorithm the engine does not train (TQC, CrossQ, PPO, ...), or a subclass with a
+        ``train`` of its own (CAPS), naming it
     """
     for group in GROUPS:
         if isinstance(model, group.algorithm):
+            if type(model).train is not group.algorithm.train:  # the group runs the algorithm's own train
+                raise NotStackable(
+                    f"the stacked engine runs {group.algorithm.__name__}'s own train(), and "
+                    f"{type(model).__name__} has a train() of its own"
+                )
             return group
     names = ", ".join(group.algorithm.__name__ for group in GROUPS)
     raise NotStackable(
