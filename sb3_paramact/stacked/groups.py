@@ -16,30 +16,28 @@ import torch as th
 from sb3_paramact.stacked.modules import NotStackable
 from sb3_paramact.stacked.sac_update import StackedSAC
 from sb3_paramact.stacked.streams import SeedStreams
-from sb3_paramact.stacked.update import StackedGroup, StackedTD3, check_settings
+from sb3_paramact.stacked.update import StackedGroup, StackedTD3, check_algorithm, check_settings
 
 #: Each algorithm's stacked update, by the algorithm it trains (a subclass, as DDPG of TD3, trains too).
 GROUPS: tuple[type[StackedGroup], ...] = (StackedTD3, StackedSAC)
 
 
-def group_class(model: Any) -> type[StackedGroup]:
+def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
     """The stacked update of ``model``'s algorithm.
 
+    :param model: A model
+    :param label: Its name in the messages, e.g. its seed
     :raises NotStackable: for an algorithm the engine does not train (TQC, CrossQ, PPO, ...), or a subclass with a
         ``train`` of its own (CAPS), naming it
     """
     for group in GROUPS:
         if isinstance(model, group.algorithm):
-            if type(model).train is not group.algorithm.train:  # the group runs the algorithm's own train
-                raise NotStackable(
-                    f"the stacked engine runs {group.algorithm.__name__}'s own train(), and "
-                    f"{type(model).__name__} has a train() of its own"
-                )
+            check_algorithm(model, group.algorithm, label)
             return group
     names = ", ".join(group.algorithm.__name__ for group in GROUPS)
     raise NotStackable(
         f"the stacked engine trains {names} models and their subclasses (DDPG is a TD3), not yet TQC or CrossQ; "
-        f"got {type(model).__name__}"
+        f"got {type(model).__name__} ({label})"
     )
 
 
@@ -53,10 +51,7 @@ def check_models(models: Sequence[Any], labels: Sequence[str] | None = None) -> 
         raise ValueError(f"models must hold at least one model of {[g.algorithm.__name__ for g in GROUPS]}")
     names = list(labels) if labels is not None else [f"models[{i}]" for i in range(len(models))]
     for name, model in zip(names, models, strict=False):
-        try:
-            group_class(model)
-        except NotStackable as error:
-            raise NotStackable(f"{error} ({name})") from None
+        group_class(model, name)
     check_settings(models, labels)
 
 

@@ -72,11 +72,19 @@ def check_settings(models: Sequence[Any], labels: Sequence[str] | None = None) -
     check_alike(models, labels)
 
 
-def _check_class(models: Sequence[Any], algorithm: type[Any], group: str) -> None:
-    """Refuse models that are not ``algorithm``'s (the update of another algorithm is another group's)."""
-    for i, model in enumerate(models):
-        if not isinstance(model, algorithm):
-            raise NotStackable(f"{group} trains {algorithm.__name__} models, got models[{i}]: {type(model).__name__}")
+def check_algorithm(model: Any, algorithm: type[OffPolicyAlgorithm], label: str = "the model") -> None:
+    """Refuse a model that is not an ``algorithm`` (or subclass), or whose class has a ``train`` of its own (CAPS):
+    a group runs ``algorithm``'s own ``train``.
+
+    :raises NotStackable: naming the model's class
+    """
+    if not isinstance(model, algorithm):
+        raise NotStackable(f"a group of {algorithm.__name__} models, got {label}: {type(model).__name__}")
+    if type(model).train is not algorithm.train:
+        raise NotStackable(
+            f"the stacked engine runs {algorithm.__name__}'s own train(), and {type(model).__name__} "
+            f"has a train() of its own ({label})"
+        )
 
 
 def _stacked_optimizer(optimizer: th.optim.Optimizer, stack: StackedModule) -> th.optim.Optimizer:
@@ -172,7 +180,8 @@ class StackedGroup:
     algorithm: ClassVar[type[OffPolicyAlgorithm]]
 
     def __init__(self, models: Sequence[Any], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
-        _check_class(models, self.algorithm, type(self).__name__)
+        for i, model in enumerate(models):
+            check_algorithm(model, self.algorithm, f"models[{i}]")
         check_settings(models)
         self.seeds = list(range(len(models))) if seeds is None else list(seeds)
         if len(self.seeds) != len(models) or not all(0 <= i < len(streams) for i in self.seeds):
