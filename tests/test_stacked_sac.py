@@ -163,3 +163,23 @@ def test_a_subclass_with_its_own_train_is_refused_by_name(algorithm: str) -> Non
         check_stackable(model)
     with pytest.raises(NotStackable, match=f"{algorithm} has a train"):
         StackedEngine([model], SeedStreams())
+
+
+def test_a_new_group_starts_from_the_models_optimizer_states() -> None:
+    ours = [_filled("ParamTanhPolicy", s) for s in range(2)]
+    theirs = [_filled("ParamTanhPolicy", s) for s in range(2)]
+    streams = SeedStreams()
+    for s in range(2):
+        th.manual_seed(200 + s)
+        np.random.seed(200 + s)
+        streams.capture()
+    first = StackedSAC(ours, streams)
+    first.train(gradient_steps=3, batch_size=32)
+    first.close()
+    StackedSAC(ours, streams).train(gradient_steps=2, batch_size=32)  # as a restack after a seed stops
+    for s, reference in enumerate(theirs):
+        th.manual_seed(200 + s)
+        np.random.seed(200 + s)
+        reference.train(gradient_steps=3, batch_size=32)
+        reference.train(gradient_steps=2, batch_size=32)
+        assert _max_difference(ours[s], reference) < ATOL
