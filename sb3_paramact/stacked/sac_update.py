@@ -73,18 +73,10 @@ class StackedSAC(StackedGroup):
             gaussian = gaussian_forward(self.actor.template, self.actor.params, obs)
 
         def action(j: int) -> np.ndarray:
-            mean = gaussian.mean[j]
+            mine = gaussian.of_seed(j)
             with th.no_grad():
-                noise = th.empty(mean.shape, dtype=mean.dtype).normal_()  # Normal.rsample's draw
-                picked = type(gaussian)(
-                    mean,
-                    gaussian.log_std[j],
-                    None if gaussian.k is None else gaussian.k[j],
-                    None if gaussian.x0 is None else gaussian.x0[j],
-                    gaussian.squash,
-                    gaussian.epsilon,
-                )
-                squashed, _ = picked.sample(noise)
+                noise = th.empty(mine.mean.shape, dtype=mine.mean.dtype).normal_()  # Normal.rsample's draw
+                squashed, _ = mine.sample(noise)
             return as_predicted(self.models[j], squashed.cpu().numpy())
 
         return action

@@ -43,6 +43,12 @@ class SquashedGaussian:
     squash: str
     epsilon: float | None
 
+    def of_seed(self, j: int) -> SquashedGaussian:
+        """Seed ``j``'s Gaussian alone: each tensor without its seed axis."""
+        k = None if self.k is None else self.k[j]
+        x0 = None if self.x0 is None else self.x0[j]
+        return SquashedGaussian(self.mean[j], self.log_std[j], k, x0, self.squash, self.epsilon)
+
     def sample(self, noise: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """The squashed action of ``u = mean + noise * std`` and ``u`` itself (``Normal.rsample``'s arithmetic).
 
