@@ -6,7 +6,8 @@ the stacked tensors: Adam is elementwise, so one Adam over a stack is one Adam p
 does what ``TD3.train`` does for every model, in the same order and with each seed's own random streams, and
 then writes the new weights back into the models, so that they can act, be evaluated and be saved as ordinary
 SB3 models between two calls; each model's optimizer state follows when it is read (``state_dict``, as a save
-reads it) and when the group is closed.
+reads it) and when the group is closed. :class:`StackedGroup` is what every algorithm's group shares (SAC's is
+:class:`~sb3_paramact.stacked.sac_update.StackedSAC`); :func:`check_settings` the settings that all of them need.
 """
 
 from __future__ import annotations
