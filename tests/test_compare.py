@@ -248,7 +248,7 @@ def test_report_only_trains_nothing_and_rebuilds_the_same_report_byte_for_byte(t
     argv = [*TINY, "--seeds", "1", "--workers", "1", "--out", str(tmp_path)]
     assert main(argv) == 0
     made = _report_files(tmp_path)
-    assert len(made) == 4 + 4  # and four figures
+    assert len(made) == 4 + 6  # and six figures: training, rewards, actions, activation, the claim's looks and seeds
     records = {p: p.stat().st_mtime_ns for p in (tmp_path / "records").glob("*.json")}
     for _ in range(2):
         assert main([*argv, "--report-only"]) == 0
@@ -523,7 +523,7 @@ def test_the_stacked_engine_trains_a_cell_s_seeds_together_into_ordinary_runs(tm
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--algo", "sac"], "--engine stacked trains"),
+        (["--algo", "tqc"], "--engine stacked trains"),
         (["--variants", "param-caps"], "--engine stacked trains"),
         (["--set", "policy_kwargs={net_arch: [8], weight_norm: true}"], "weight_norm"),
     ],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -183,3 +185,19 @@ def test_a_new_group_starts_from_the_models_optimizer_states() -> None:
         reference.train(gradient_steps=3, batch_size=32)
         reference.train(gradient_steps=2, batch_size=32)
         assert _max_difference(ours[s], reference) < ATOL
+
+
+def test_compare_trains_a_sac_cell_stacked_into_ordinary_sac_runs(tmp_path: Path) -> None:
+    from sb3_paramact.experiments.compare.command import main
+
+    out = tmp_path / "out"
+    tiny = ["--algo", "sac", "--variants", "param", "--seeds", "2", "--n-timesteps", "200", "--trials", "1"]
+    tiny += ["--episodes", "1", "--max-steps", "40", "--eval-freq", "100", "--set", "learning_starts=50"]
+    assert main([*tiny, "--engine", "stacked", "--workers", "1", "--out", str(out)]) == 0
+    records = [json.loads(path.read_text()) for path in sorted((out / "records").glob("*.json"))]
+    assert len(records) == 2
+    for record in records:
+        assert record["config"]["algo"] == "sac" and record["engine"]["name"] == "stacked"
+        assert record["engine"]["seeds"] == [0, 1]
+        model = SAC.load(out / "runs" / record["run_id"] / "best_model.zip", device="cpu")  # an ordinary SB3 file
+        assert type(model.policy).__name__ == "ParamTanhSACPolicy"
