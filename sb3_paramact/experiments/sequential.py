@@ -315,7 +315,15 @@ def simulate_verdicts(design: Design, direction: int, size: float, new: np.ndarr
     :param new: ``(grids, max_seeds)`` per-seed scores of the new variant, in seed order
     :param base: ``(grids, max_seeds)`` per-seed scores of the baseline
     """
+    return simulate_stops(design, direction, size, new, base)[0]
+
+
+def simulate_stops(
+    design: Design, direction: int, size: float, new: np.ndarray, base: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simulate_verdicts`' verdicts, and the seeds per variant each simulated grid ran (its last look)."""
     final = np.zeros(len(new), dtype=np.int8)
+    stop = np.full(len(new), design.max_seeds)
     for n, nominal in zip(design.looks, design.nominal_levels):
         a, b = new[:, :n], base[:, :n]
         if design.paired:
@@ -329,7 +337,8 @@ def simulate_verdicts(design: Design, direction: int, size: float, new: np.ndarr
         open_ = final == 0
         final[open_ & (near > 0)] = 1
         final[open_ & (near <= 0) & (far < size)] = 2
-    return final
+        stop[open_ & (final != 0)] = n
+    return final, stop
 
 
 def sd_upper_bound(sd: float, df: int, confidence: float = 0.9) -> float:

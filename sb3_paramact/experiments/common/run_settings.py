@@ -9,8 +9,8 @@ Lowest first; a later source replaces a key of an earlier one, as rl-zoo3's ``-p
    ``n_timesteps`` applies (a tuned entry keeps its own settings);
 3. the budget: ``--n-timesteps``, else the preset's ``n_timesteps``;
 4. ``--set``, ``n_timesteps`` included (it must agree with ``--n-timesteps``);
-5. the variant: its policy, and for a lock/unlock variant the schedule's callback (each phase a tenth of the
-   budget resolved above).
+5. the variant: its policy, a named variant's settings and head options (a claims file's ``variants:``), and for
+   a lock/unlock variant the schedule's callback (each phase a tenth of the budget resolved above).
 
 :func:`resolve_settings` returns them validated once (a :class:`~sb3_paramact.zoo.settings.Settings`); the
 grid, the worker, the record and ``learn`` read them as they are. The budget lives in them as ``n_timesteps``,
@@ -26,7 +26,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sb3_paramact.experiments.common.presets import Preset
-from sb3_paramact.experiments.common.variants import LOCKSTEP_CALLBACK, LOCKSTEP_PHASE_FRACTION, VARIANTS
+from sb3_paramact.experiments.common.variants import (
+    LOCKSTEP_CALLBACK,
+    LOCKSTEP_PHASE_FRACTION,
+    VARIANTS,
+    NamedVariant,
+)
 from sb3_paramact.zoo.registry import compose_settings
 from sb3_paramact.zoo.settings import Settings, refuse_unapplied, validate_settings
 
@@ -42,6 +47,7 @@ class SettingSources:
     :param set_overrides: ``--set``, as given
     :param conf_entries: ``(env id, policy name)`` -> a ``--conf-file`` entry replacing the registry's
     :param applied: The rl-zoo3 wrapping keys the command applies (``adapt``: ``n_envs``); the rest are refused
+    :param named: Name -> a variant a claims file names, over its base
     """
 
     algo: str
@@ -51,14 +57,21 @@ class SettingSources:
     set_overrides: Mapping[str, Any] = field(default_factory=dict)
     conf_entries: Mapping[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     applied: tuple[str, ...] = ()
+    named: Mapping[str, NamedVariant] = field(default_factory=dict)
 
     @classmethod
     def of(
-        cls, preset: Preset, set_overrides: Mapping[str, Any], option: int | None, applied: tuple[str, ...] = ()
+        cls,
+        preset: Preset,
+        set_overrides: Mapping[str, Any],
+        option: int | None,
+        applied: tuple[str, ...] = (),
+        named: Mapping[str, NamedVariant] | None = None,
     ) -> SettingSources:
         """The sources of ``preset`` (with the command line's options applied), ``--set`` and ``--n-timesteps``.
 
         :param option: The ``--n-timesteps`` value (already in ``preset``), or None
+        :param named: The variants a claims file names
 
         :raises ValueError: for a ``--set n_timesteps`` that is no positive whole number or that contradicts
             ``--n-timesteps``, or a ``--set`` wrapping key the command does not apply
@@ -81,6 +94,7 @@ class SettingSources:
             set_overrides=set_overrides,
             conf_entries=preset.conf_entries,
             applied=applied,
+            named=dict(named or {}),
         )
 
 
@@ -98,18 +112,21 @@ def resolve_settings(sources: SettingSources, env_id: str, variant: str) -> Sett
 
     :param sources: What the command line and the preset give
     :param env_id: An env of the registry, or of a ``--conf-file`` entry
-    :param variant: A key of :data:`~sb3_paramact.experiments.common.variants.VARIANTS`
+    :param variant: A key of :data:`~sb3_paramact.experiments.common.variants.VARIANTS` or of ``sources.named``
     :raises ValueError: naming the bad env, key or value
     """
-    chosen = VARIANTS[variant]
+    named = sources.named.get(variant)
+    chosen = VARIANTS[named.base if named else variant]
     algo = chosen.algo(sources.algo)
     entry = None if chosen.caps else sources.conf_entries.get((env_id, chosen.policy))
     preset = {**sources.overrides, **sources.env_overrides.get(env_id, {})}
     if entry is not None:
         preset = {key: value for key, value in preset.items() if key == "n_timesteps"}
     budget = {} if sources.n_timesteps is None else {"n_timesteps": sources.n_timesteps}
-    overrides = {**preset, **budget, **sources.set_overrides}
+    overrides = {**preset, **budget, **sources.set_overrides, **(named.settings if named else {})}
     settings = compose_settings(algo, env_id, chosen.policy, overrides, entry, "--conf-file")
+    if named:
+        settings = named.with_head(settings)
     if chosen.lockstep:
         steps = settings["n_timesteps"]  # checked with the rest below; a bad one gives phases of 1 until then
         phase = max(1, int(steps * LOCKSTEP_PHASE_FRACTION)) if isinstance(steps, int | float) else 1

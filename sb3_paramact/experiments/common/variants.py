@@ -7,11 +7,13 @@ each head, and the paper's future work, training that alternates between the tru
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 from sb3_paramact.algorithms import ALGORITHMS
 from sb3_paramact.heads.options import HEAD_VARIANTS
-from sb3_paramact.zoo.settings import CAPS_ALGO_OF
+from sb3_paramact.zoo.settings import CAPS_ALGO_OF, parse_policy_kwargs
 
 #: Fraction of the training budget that each phase of the ``*-lockstep`` variants lasts.
 LOCKSTEP_PHASE_FRACTION = 0.1
@@ -67,3 +69,43 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("param-caps", "classic-caps"),
     ("param-lockstep", "param"),
 )
+
+#: The head options a named variant may set, by the head of its base (:func:`head_family`): the policy's arguments.
+HEAD_OPTIONS: dict[str, tuple[str, ...]] = {
+    "param": ("k_range", "k_init", "branch_from", "squash", "weight_norm", "learned"),
+    "classic": ("weight_norm",),
+    "mlp": (),
+}
+
+
+def head_family(base: str) -> str:
+    """The head of the built-in variant ``base``: ``"param"``, ``"classic"`` or ``"mlp"`` (SB3's own, no options)."""
+    policy = VARIANTS[base].policy
+    return next((name for name, head in HEAD_VARIANTS.items() if head == policy), "mlp")
+
+
+@dataclass(frozen=True)
+class NamedVariant:
+    """A variant a user names (in a claims file): a built-in variant with head options and settings over its own.
+
+    Its runs carry the base's name and the resolved settings, so that two names for the same settings share runs.
+
+    :param base: A key of :data:`VARIANTS`
+    :param head: Head options (:data:`HEAD_OPTIONS` of the base's head), put into ``policy_kwargs``
+    :param settings: rl-zoo3 settings over every other source (the variant's level of ``resolve_settings``)
+    :param label: How reports name it
+    """
+
+    base: str
+    head: Mapping[str, Any] = field(default_factory=dict)
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    label: str = ""
+
+    def with_head(self, settings: dict[str, Any]) -> dict[str, Any]:
+        """``settings`` with the head options merged into their ``policy_kwargs``."""
+        if not self.head:
+            return settings
+        kwargs = settings.get("policy_kwargs") or {}
+        if isinstance(kwargs, str):
+            kwargs = parse_policy_kwargs(kwargs)
+        return {**settings, "policy_kwargs": {**kwargs, **self.head}}

@@ -28,6 +28,7 @@ from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.records import check_folder_of, check_regular_file
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
+from sb3_paramact.experiments.compare.claims import ClaimSet, pin_claims, read_claims
 from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import ENGINES, EPISODE_CUTS, RunSpec
@@ -90,8 +91,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--until-decided",
         action="store_true",
         help="grow each declared claim's pair in rounds of seeds per variant until its verdict is decided or "
-        "its maximum reached (the claims and their looks: sb3_paramact/experiments/compare/claims.py); "
-        "resumes from the finished records",
+        "its maximum reached (the claims and their looks: --claims, else the paper's, "
+        "sb3_paramact/experiments/compare/paper-claims.yaml); resumes from the finished records",
+    )
+    parser.add_argument(
+        "--claims",
+        type=Path,
+        metavar="FILE",
+        help="a claims file (YAML: docs/claims.md) whose claims the report judges and --until-decided grows, and "
+        "whose variants --variants may name; copied into --out with its checksum at the grid's first use, so "
+        "that a later change is refused (default: the paper's claims)",
+    )
+    parser.add_argument(
+        "--plan",
+        type=Path,
+        metavar="FILE",
+        help="print each claim of the claims file FILE's chances of ending held, not held or not decided at "
+        "a range of seed sds, and the runs and compute they take; trains nothing",
     )
     parser.add_argument(
         "--report-only", action="store_true", help="rewrite the report from the finished records; train nothing"
@@ -156,15 +172,29 @@ def preset_from_args(args: argparse.Namespace) -> Preset:
     return PRESETS[args.preset].changed_by(args, PRESET_OPTIONS)
 
 
-def grid_from_args(args: argparse.Namespace) -> tuple[Preset, list[RunSpec]]:
-    """The preset with the command line's changes, and its runs; raises ValueError on bad input."""
+def grid_from_args(args: argparse.Namespace, claims: ClaimSet | None = None) -> tuple[Preset, list[RunSpec]]:
+    """The preset with the command line's changes, and its runs; raises ValueError on bad input.
+
+    :param claims: The ``--claims`` file's claims, whose variants ``--variants`` may name
+    """
     preset = preset_from_args(args)
-    variants = parse_variants(args.variants, list(VARIANTS)) if args.variants else DEFAULT_VARIANTS
+    named = dict(claims.variants) if claims else {}
+    variants = parse_variants(args.variants, [*VARIANTS, *named]) if args.variants else DEFAULT_VARIANTS
     for path in args.conf_files:
         check_regular_file(path, "--conf-file")  # before anything opens it: a FIFO would block the read
     if args.conf_files:
-        preset = preset.with_changes(conf_entries=read_conf_entries(args.conf_files, preset.envs, variants))
-    return preset, build_grid(preset, variants, dict(args.overrides), args.n_timesteps)
+        bases = tuple(dict.fromkeys(named[v].base if v in named else v for v in variants))
+        preset = preset.with_changes(conf_entries=read_conf_entries(args.conf_files, preset.envs, bases))
+    return preset, build_grid(preset, variants, dict(args.overrides), args.n_timesteps, named=named)
+
+
+def read_claims_option(path: Path | None, option: str = "--claims") -> ClaimSet | None:
+    """The claims of ``--claims`` (or ``--plan``) FILE, None without it; raises ValueError on a bad file."""
+    if path is None:
+        return None
+    check_regular_file(path, option)
+    claims = read_claims(path)
+    return claims
 
 
 def check_has_runs(out: Path, specs: list[RunSpec]) -> None:
@@ -259,7 +289,7 @@ def seeds_per_variant(specs: list[RunSpec]) -> int | str:
     variant where an env's differ), e.g. after ``--until-decided`` grew one claim's pair."""
     seeds: dict[str, dict[str, set[int]]] = {}
     for spec in specs:
-        seeds.setdefault(spec.env_id, {}).setdefault(spec.variant, set()).add(spec.seed)
+        seeds.setdefault(spec.env_id, {}).setdefault(spec.reported_as, set()).add(spec.seed)
     counts = {env: {variant: len(s) for variant, s in variants.items()} for env, variants in seeds.items()}
     every = {n for per_variant in counts.values() for n in per_variant.values()}
     if len(every) <= 1:
@@ -277,9 +307,12 @@ def seeds_per_variant(specs: list[RunSpec]) -> int | str:
 _CUT_WORDS: dict[str, str] = {"time-limit": "a time limit", "terminal": "a terminal state"}
 
 
-def _header(args: argparse.Namespace, preset: Preset, command: str, specs: list[RunSpec]) -> dict[str, Any]:
+def _header(
+    args: argparse.Namespace, preset: Preset, command: str, specs: list[RunSpec], claims: ClaimSet | None = None
+) -> dict[str, Any]:
     return {
         "command": command,
+        **({"claims file": f"{claims.path} (sha256 {claims.sha256}, copied into --out)"} if claims else {}),
         "preset": args.preset,
         "algo": preset.algo,
         "envs": ", ".join(preset.envs),
@@ -319,15 +352,16 @@ def _until_decided(
     store: Any,
     run: Callable[[list[RunSpec]], None] | None,
     failed: dict[str, str],
+    claims: ClaimSet | None = None,
 ) -> tuple[list[RunSpec], str]:
     """Run rounds of the claims' seeds until each is decided or at its maximum (no rounds when ``run`` is
     None); returns the grid with every finished seed of the claims' pairs, and a summary of the rounds."""
     from sb3_paramact.experiments.compare.rounds import claim_states, finished_extra_specs, state_line
 
-    variants = tuple(dict.fromkeys(spec.variant for spec in specs))
+    variants = tuple(dict.fromkeys(spec.reported_as for spec in specs))
     rounds = 0
     while True:
-        states = claim_states(preset, variants, dict(args.overrides), store)
+        states = claim_states(preset, variants, dict(args.overrides), store, claims)
         for state in states:
             print(f"[compare] {state_line(state)}", file=sys.stderr)
         todo = [spec for state in states for spec in state.next_round()]
@@ -345,8 +379,11 @@ def main(argv: list[str] | None = None) -> int:
     2 on bad input, 128 + the signal when interrupted."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.plan is not None:
+        return _plan(parser, args)
     try:
-        preset, specs = grid_from_args(args)
+        claims = read_claims_option(args.claims)
+        preset, specs = grid_from_args(args, claims)
         out = args.out or Path("results") / f"compare-{args.preset}"
         check_folder_of(out, "compare")
         if args.report_dir:
@@ -355,6 +392,7 @@ def main(argv: list[str] | None = None) -> int:
             check_has_runs(out, specs)
         out_dir = check_out_dir(out)
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
+        pin_claims(out_dir, claims, write=not args.report_only)
     except MissingExtraError as error:  # an env's own package (Box2D), found while the grid is checked
         return report_missing_extra(parser.prog, error)
     except (ValueError, TypeError) as error:
@@ -382,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with interruptible():
-            return _run(args, preset, specs, out_dir, report_dir, argv, tracker)
+            return _run(args, preset, specs, out_dir, report_dir, argv, tracker, claims)
     except Refused as error:
         parser.error(str(error))
     except GRID_STOPS as error:
@@ -399,6 +437,7 @@ def _run(
     report_dir: Path,
     argv: list[str] | None,
     tracker: Any = None,
+    claims: ClaimSet | None = None,
 ) -> int:
     from sb3_paramact.experiments.common.backends import run_tasks
     from sb3_paramact.experiments.common.locks import holding
@@ -417,7 +456,7 @@ def _run(
     def run(todo: list[RunSpec]) -> None:
         stacked = preset.engine == "stacked"
         result = run_tasks(
-            [CompareTask(spec, command, invocation) for spec in todo],
+            [CompareTask(spec, command, invocation) for spec in _distinct(todo)],
             execute_stacked if stacked else execute_task,
             store,
             label="compare",
@@ -437,10 +476,10 @@ def _run(
         run(specs)
     counts = ""
     if args.until_decided:
-        specs, rounds = _until_decided(args, preset, specs, store, None if args.report_only else run, failed)
+        specs, rounds = _until_decided(args, preset, specs, store, None if args.report_only else run, failed, claims)
         counts = rounds
     if args.report_only:
-        damages = [store.verify(spec.run_id) for spec in specs]
+        damages = [store.verify(spec.run_id) for spec in _distinct(specs)]
         for damage in damages:
             if damage is not None:
                 what = f"not run yet (no {damage.path})" if damage.reason == "no record" else str(damage)
@@ -451,16 +490,16 @@ def _run(
                 f"figures of the runs it held are removed",
                 file=sys.stderr,
             )
-        counts = f"report only: {damages.count(None)} of {len(specs)} runs finished"
+        counts = f"report only: {damages.count(None)} of {len(damages)} runs finished"
     else:
         # A run trained in one round and reused in a later one counts once, as trained.
         again = [run_id for run_id in reused if run_id not in trained]
         counts = summary_counts(list(trained), again, list(failed)) + counts
-    header = _header(args, preset, grid_command(list(given)), specs)
+    header = _header(args, preset, grid_command(list(given)), specs, claims)
     # Another process on the same folder may be writing its report: one set of files at a time.
     with holding(report_dir / ".report.lock"):
         check_not_fewer(report_dir, specs, args.allow_fewer)
-        report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir)
+        report = write_report(out_dir, specs, header, args.bootstrap_reps, report_dir, claims)
     left_out = left_out_line(store, specs)
     if left_out:
         print(left_out, file=sys.stderr)
@@ -469,6 +508,28 @@ def _run(
     for run_id, trace in failed.items():
         print(f"[compare] FAILED {run_id}:\n{trace}", file=sys.stderr)
     return 1 if failed or not tracked else 0
+
+
+def _distinct(specs: list[RunSpec]) -> list[RunSpec]:
+    """``specs`` with each run once: two names a claims file gives the same settings share their runs."""
+    first: dict[str, RunSpec] = {}
+    for spec in specs:
+        first.setdefault(spec.run_id, spec)
+    return list(first.values())
+
+
+def _plan(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """``--plan FILE``: print each claim's chances and compute (:mod:`~sb3_paramact.experiments.compare.plan`)."""
+    from sb3_paramact.experiments.compare.plan import plan_lines
+
+    try:
+        claims = read_claims_option(args.plan, "--plan")
+    except ValueError as error:
+        parser.error(str(error))
+    assert claims is not None
+    out = args.out or Path("results") / f"compare-{args.preset}"
+    print("\n".join(plan_lines(claims, out if out.is_dir() else None)))
+    return 0
 
 
 def _open_tracker(args: argparse.Namespace, out_dir: Path) -> Any:

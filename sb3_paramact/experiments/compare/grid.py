@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from sb3_paramact.common.smoothness import MIN_STEPS
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.run_settings import SettingSources, resolve_settings
-from sb3_paramact.experiments.common.variants import VARIANTS
+from sb3_paramact.experiments.common.variants import VARIANTS, NamedVariant
 from sb3_paramact.experiments.compare.spec import ENGINES, EPISODE_CUTS, MAX_SEED, RunSpec
 from sb3_paramact.experiments.compare.stacked_worker import check_stacked_cell
 from sb3_paramact.experiments.compare.worker import check_run
@@ -76,11 +77,16 @@ def _check_preset(preset: Preset) -> None:
 
 
 def build_grid(
-    preset: Preset, variants: tuple[str, ...], set_overrides: dict[str, Any], option: int | None = None
+    preset: Preset,
+    variants: tuple[str, ...],
+    set_overrides: dict[str, Any],
+    option: int | None = None,
+    named: Mapping[str, NamedVariant] | None = None,
 ) -> list[RunSpec]:
     """Every run of ``preset`` for ``variants``, with ``--set``'s ``set_overrides`` over the preset's own.
 
     :param option: The ``--n-timesteps`` value (already in ``preset``), which a ``--set n_timesteps`` must match
+    :param named: The variants a claims file names (their runs carry the base's name and their own settings)
 
     Each env and variant's settings are resolved once here (:func:`resolve_settings`) and built once
     (policy, callbacks, noise), so that a bad setting fails before any run starts.
@@ -92,7 +98,8 @@ def build_grid(
     unknown = [env for env in preset.envs if env not in known_envs(preset.algo) and env not in given]
     if unknown:
         raise ValueError(f"--envs: unknown {unknown} for {preset.algo}; choose from {known_envs(preset.algo)}")
-    sources = SettingSources.of(preset, set_overrides, option)
+    named = dict(named or {})
+    sources = SettingSources.of(preset, set_overrides, option, named=named)
     specs = []
     for env_id in preset.envs:
         for variant in variants:
@@ -102,7 +109,8 @@ def build_grid(
                     f"--train-episode-steps and env_kwargs' max_episode_steps both cut {env_id}'s training episodes: "
                     "give one"
                 )
-            algo = VARIANTS[variant].algo(preset.algo)
+            base = named[variant].base if variant in named else variant
+            algo = VARIANTS[base].algo(preset.algo)
             check_buildable(algo, env_id, settings)
             eval_freq = preset.eval_freq or max(1, settings["n_timesteps"] // 20)
             for seed in preset.seeds:
@@ -110,7 +118,7 @@ def build_grid(
                     RunSpec(
                         env_id=env_id,
                         algo=algo,
-                        variant=variant,
+                        variant=base,
                         seed=seed,
                         settings=settings,
                         eval_freq=eval_freq,
@@ -121,6 +129,7 @@ def build_grid(
                         train_episode_steps=preset.train_episode_steps,
                         engine=preset.engine,
                         train_episode_cut=preset.train_episode_cut,
+                        name=variant if variant in named else "",
                     )
                 )
             # Every engine's runs alike, before any starts: the cell's first run built, its env stepped once.

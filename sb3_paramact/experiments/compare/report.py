@@ -22,6 +22,7 @@ from sb3_paramact.experiments.common.compute import compute_log
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
+from sb3_paramact.experiments.compare.claims import ClaimSet, paper_claims
 from sb3_paramact.experiments.compare.figures import BASELINE, LABELS, NEW, ORDER, env_figures
 from sb3_paramact.experiments.compare.scores import write_scores
 from sb3_paramact.experiments.compare.spec import RunSpec
@@ -135,8 +136,15 @@ def training_budget(runs: Sequence[dict[str, Any]]) -> str:
     return "; ".join(budgets)
 
 
-def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int | None = None) -> dict[str, Any]:
-    """The numbers of one environment's section of the report."""
+def summarise_env(
+    by_variant: dict[str, list[dict[str, Any]]],
+    reps: int | None = None,
+    pairs: Sequence[tuple[str, str]] = COMPARISONS,
+) -> dict[str, Any]:
+    """The numbers of one environment's section of the report.
+
+    :param pairs: (variant, the variant it is measured against), reported where both ran
+    """
     summary: dict[str, Any] = {"variants": {}}
     runs: list[dict[str, Any]]
     for variant, runs in by_variant.items():
@@ -171,7 +179,7 @@ def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int | None 
         summary["comparison"] = comparison.to_dict()
     summary["comparisons"] = {
         f"{new} vs {base}": _pair(summary["variants"][new], summary["variants"][base], reps)
-        for new, base in COMPARISONS
+        for new, base in pairs
         if new in by_variant and base in by_variant
     }
     return summary
@@ -320,12 +328,20 @@ def provenance(records: Sequence[dict[str, Any]]) -> str:
     return "; ".join(f"{group}: {count} runs" for group, count in sorted(groups.items()))
 
 
+def _named(record: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
+    """The record as the report names its variant: a claims file's name in place of its base's."""
+    if not spec.name:
+        return record
+    return {**record, "config": {**record["config"], "variant": spec.name}}
+
+
 def write_report(
     out_dir: Path,
     specs: Sequence[RunSpec],
     header: dict[str, Any],
     reps: int | None = None,
     report_dir: Path | None = None,
+    claims: ClaimSet | None = None,
 ) -> Path:
     """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``scores.npz`` and ``scores.json`` (the per-seed
     scores for rliable, :mod:`~sb3_paramact.experiments.compare.scores`), ``report.md`` and ``figures/`` for the grid.
@@ -336,11 +352,13 @@ def write_report(
     :param reps: Bootstrap repetitions (None: enumerated where few, else 50 000)
     :param report_dir: Where the report's files go (default ``out_dir``), so that two grids over one
         folder's runs (e.g. the paper's pair and the same runs beside CAPS) keep a report each
+    :param claims: The grid's claims (default: the shipped ones); their pairs are reported beside the usual ones
     :return: The path of ``report.md``
     """
     store = open_store(out_dir)
     report_dir = report_dir or out_dir
-    records = [store.load(spec.run_id) for spec in specs if store.is_done(spec.run_id)]
+    claims = claims or paper_claims()
+    records = [_named(store.load(spec.run_id), spec) for spec in specs if store.is_done(spec.run_id)]
     missing = [spec.run_id for spec in specs if not store.is_done(spec.run_id)]
     rows = episode_rows(records)
 
@@ -353,8 +371,9 @@ def write_report(
     atomic_write_text(report_dir / "episodes.csv", text.getvalue())
 
     grouped = _by_env_variant(records)
-    summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
-    judge(summaries)
+    pairs = list(dict.fromkeys([*COMPARISONS, *((claim.new, claim.baseline) for claim in claims.claims)]))
+    summaries = {env: summarise_env(by_variant, reps, pairs) for env, by_variant in grouped.items()}
+    judge(summaries, claims)
     atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
     write_scores(report_dir, summaries)
 
@@ -383,7 +402,7 @@ def write_report(
         "are few).",
         "",
     ]
-    lines += verdicts_section(summaries)
+    lines += verdicts_section(summaries, claims)
     if summaries:
         lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries)
         lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)

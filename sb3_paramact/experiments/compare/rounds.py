@@ -14,7 +14,7 @@ import numpy as np
 
 from sb3_paramact.experiments.common.presets import Preset
 from sb3_paramact.experiments.common.records import RunStore
-from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, Claim, claim_for
+from sb3_paramact.experiments.compare.claims import Claim, ClaimSet, paper_claims
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.spec import RunSpec
 from sb3_paramact.experiments.sequential import Design, Look, finished, looks_of
@@ -23,14 +23,15 @@ from sb3_paramact.experiments.sequential import Design, Look, finished, looks_of
 EPISODE_FIELD = {"seed_scores": "reward", "seed_caps_sm": "caps_sm", "seed_mean_abs_delta": "mean_abs_delta"}
 
 
-def grid_claims(preset: Preset, variants: tuple[str, ...]) -> list[Claim]:
-    """The declared claims whose env and both variants are in the grid."""
+def grid_claims(preset: Preset, variants: tuple[str, ...], claims: ClaimSet | None = None) -> list[Claim]:
+    """The declared claims (default: the shipped ones) whose env and both variants are in the grid."""
+    claims = claims or paper_claims()
     return [
         claim
         for env in preset.envs
         for new in variants
         for base in variants
-        if (claim := claim_for(env, new, base)) is not None
+        if (claim := claims.claim_for(env, new, base)) is not None
     ]
 
 
@@ -69,16 +70,24 @@ class ClaimState:
 
 
 def claim_states(
-    preset: Preset, variants: tuple[str, ...], overrides: dict[str, Any], store: RunStore
+    preset: Preset,
+    variants: tuple[str, ...],
+    overrides: dict[str, Any],
+    store: RunStore,
+    claim_set: ClaimSet | None = None,
 ) -> list[ClaimState]:
-    """Every claim of the grid with its looks from the finished records (at the report's family level)."""
-    claims = grid_claims(preset, variants)
+    """Every claim of the grid with its looks from the finished records (at the report's family level).
+
+    :param claim_set: The grid's claims and the variants they name (default: the shipped claims)
+    """
+    claim_set = claim_set or paper_claims()
+    claims = grid_claims(preset, variants, claim_set)
     states = []
     for claim in claims:
         extended = preset.with_changes(envs=(claim.env_id,), seeds=claim_seeds(preset, claim))
         specs: dict[str, list[RunSpec]] = {}
-        for spec in build_grid(extended, (claim.new, claim.baseline), overrides):
-            specs.setdefault(spec.variant, []).append(spec)
+        for spec in build_grid(extended, (claim.new, claim.baseline), overrides, named=claim_set.variants):
+            specs.setdefault(spec.reported_as, []).append(spec)
         scores: dict[str, list[float]] = {}
         for variant, runs in specs.items():
             scores[variant] = []
@@ -87,7 +96,7 @@ def claim_states(
                     break
                 episodes = store.load(spec.run_id)["episodes"]
                 scores[variant].append(float(np.mean([e[EPISODE_FIELD[claim.measure]] for e in episodes])))
-        design = claim.design(FAMILY_LEVEL / len(claims))
+        design = claim.design(claim_set.family_level / len(claims))
         looks = looks_of(design, claim.direction, claim.size, scores[claim.new], scores[claim.baseline])
         done = min(len(scores[claim.new]), len(scores[claim.baseline]))
         states.append(ClaimState(claim, design, specs, done, looks))
@@ -96,14 +105,14 @@ def claim_states(
 
 def finished_extra_specs(states: list[ClaimState], store: RunStore, specs: list[RunSpec]) -> list[RunSpec]:
     """The claims' finished runs that ``specs`` (the preset's grid) does not already hold, for the report."""
-    known = {spec.run_id for spec in specs}
+    known = {(spec.run_id, spec.reported_as) for spec in specs}  # a run can stand for two names of its settings
     extra = []
     for state in states:
         for runs in state.specs.values():
             for spec in runs:
-                if spec.run_id not in known and store.is_done(spec.run_id):
+                if (spec.run_id, spec.reported_as) not in known and store.is_done(spec.run_id):
                     extra.append(spec)
-                    known.add(spec.run_id)
+                    known.add((spec.run_id, spec.reported_as))
     return extra
 
 

@@ -43,6 +43,8 @@ class RunSpec:
     :param engine: What trains it (:data:`ENGINES`): ``"sb3"`` (SB3's ``learn``, one seed per process) or
         ``"stacked"`` (the seeds of a cell together, :mod:`sb3_paramact.stacked`); ``"sb3"`` is left out of
         :meth:`to_dict`, so the runs made before the engines existed keep their ids
+    :param name: The name a claims file gives the variant (its ``variant`` is then the base's): how the report
+        names the run; not part of the run's id or record, so two names for the same settings share a run
     """
 
     env_id: str
@@ -58,6 +60,7 @@ class RunSpec:
     train_episode_steps: int | None = None
     engine: str = "sb3"
     train_episode_cut: str = "time-limit"
+    name: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         budget = self.settings.get("n_timesteps")
@@ -82,6 +85,7 @@ class RunSpec:
             del data["engine"]
         if data["train_episode_cut"] == "time-limit":
             del data["train_episode_cut"]
+        del data["name"]
         return data
 
     @classmethod
@@ -97,6 +101,11 @@ class RunSpec:
                 f"n_timesteps={budget!r} differs from the settings' n_timesteps={data['settings'].get('n_timesteps')!r}"
             )
         return cls(**data)
+
+    @property
+    def reported_as(self) -> str:
+        """The variant's name in the report: the claims file's name, else the built-in variant's."""
+        return self.name or self.variant
 
     @property
     def cell(self) -> str:

@@ -8,15 +8,19 @@ from typing import Any
 
 import numpy as np
 
-from sb3_paramact.experiments.compare.claims import FAMILY_LEVEL, MEASURES, Claim, claim_for
+from sb3_paramact.experiments.compare.claims import MEASURES, PAPER_CLAIMS_FILE, Claim, ClaimSet, paper_claims
 from sb3_paramact.experiments.sequential import NOT_DECIDED, Design, finished, looks_of, obrien_fleming_spending
 from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed
 
+#: Claim fields only ``compare --plan`` reads: left out of the summary when unset, as before they existed.
+PLAN_ONLY = ("sd", "run_seconds")
 #: Decimals of each measure's differences.
 DIGITS = {"seed_scores": 2, "seed_caps_sm": 4, "seed_mean_abs_delta": 4}
 
-RULE = (
-    "**Rule.** Each claim is declared in `sb3_paramact/experiments/compare/claims.py`, and its section below "
+#: Where the report says the shipped claims are declared (the module that reads :data:`PAPER_CLAIMS_FILE`).
+PAPER_CLAIMS_PLACE = "`sb3_paramact/experiments/compare/claims.py`"
+_RULE = (
+    "**Rule.** Each claim is declared in {place}, and its section below "
     "says when and which seeds had run by then: one primary measure (one score per training seed), a "
     "direction and a size. Its verdict reads the interval of the difference (first variant minus second, in "
     "the measure's units; a Welch t interval of the per-seed scores): **held** when it excludes zero in the "
@@ -28,7 +32,7 @@ RULE = (
     "O'Brien-Fleming-type spending of the claim's two-sided level (the whole level inside the spending "
     "function, not half of it per side) over the looks gives each look's boundary, its interval has that "
     "boundary's nominal confidence, and the claim is judged at the first look that decides. The report's "
-    f"claims share a family-wise level of {100 * FAMILY_LEVEL:g} % (Bonferroni: each claim gets the family's "
+    "claims share a family-wise level of {level:g} % (Bonferroni: each claim gets the family's "
     "level divided by the number of claims), so the chance that any verdict here is false is at most that "
     "level, half of it in each direction. Every other test in the report is secondary: its Welch p is "
     "Holm-adjusted over all the secondary tests, and no verdict is drawn from it. Where a single figure helps, "
@@ -37,11 +41,22 @@ RULE = (
 )
 
 
-def _claims(summaries: dict[str, dict[str, Any]]) -> list[tuple[str, Claim]]:
+def rule(claims: ClaimSet) -> str:
+    """The report's paragraph on the rule, naming where ``claims`` are declared and their family-wise level."""
+    shipped = claims.path is None or claims.path == PAPER_CLAIMS_FILE
+    place = PAPER_CLAIMS_PLACE if shipped else f"the claims file `{claims.path}` (sha256 `{claims.sha256[:12]}`)"
+    return _RULE.format(place=place, level=100 * claims.family_level)
+
+
+#: The rule of the shipped claims.
+RULE = rule(paper_claims())
+
+
+def _claims(summaries: dict[str, dict[str, Any]], claims: ClaimSet) -> list[tuple[str, Claim]]:
     found = []
     for env, summary in summaries.items():
         for title in summary.get("comparisons") or {}:
-            claim = claim_for(env, *title.split(" vs "))
+            claim = claims.claim_for(env, *title.split(" vs "))
             if claim is not None:
                 found.append((env, claim))
     return found
@@ -59,20 +74,24 @@ def seen_spent(claim: Claim, design: Design) -> float:
     return obrien_fleming_spending(seen[-1] / design.max_seeds, design.level) if seen else 0.0
 
 
-def judge(summaries: dict[str, dict[str, Any]]) -> None:
+def judge(summaries: dict[str, dict[str, Any]], claims: ClaimSet | None = None) -> None:
     """Add each declared claim's looks and verdict (``claims``), and mark every pair's measure as its primary
-    test or a secondary one with its Holm-adjusted p (``role``, ``holm_p``), in place."""
-    found = _claims(summaries)
+    test or a secondary one with its Holm-adjusted p (``role``, ``holm_p``), in place.
+
+    :param claims: The grid's claims (default: the shipped ones)
+    """
+    claims = claims or paper_claims()
+    found = _claims(summaries, claims)
     for env, claim in found:
         new = summaries[env]["variants"][claim.new][claim.measure]
         base = summaries[env]["variants"][claim.baseline][claim.measure]
-        design = claim.design(FAMILY_LEVEL / len(found))
+        design = claim.design(claims.family_level / len(found))
         looks = looks_of(design, claim.direction, claim.size, new, base)
         sd = pooled_sd_interval(new, base)
         plan_sd = _paired_sd(new, base) if design.paired else sd[0]
         plan = design.plan(claim.size, plan_sd) if plan_sd > 0 else None
         summaries[env].setdefault("claims", {})[claim.pair] = {
-            **asdict(claim),
+            **{k: v for k, v in asdict(claim).items() if k not in PLAN_ONLY or v is not None},
             "level": design.level,
             "planned_looks": list(design.looks),
             "bounds": list(design.bounds),
@@ -138,8 +157,11 @@ def _confidence(level: float) -> str:
     return f"{100 * (1 - level):.{digits}f} %"
 
 
-def verdicts_section(summaries: dict[str, dict[str, Any]]) -> list[str]:
-    """The report's verdicts: the rule, one line per claim, and each claim's looks."""
+def verdicts_section(summaries: dict[str, dict[str, Any]], claim_set: ClaimSet | None = None) -> list[str]:
+    """The report's verdicts: the rule, one line per claim, and each claim's looks.
+
+    :param claim_set: The grid's claims (default: the shipped ones), for the rule's text
+    """
     claims = [(env, title, entry) for env, s in summaries.items() for title, entry in (s.get("claims") or {}).items()]
     if not claims:
         return [
@@ -150,7 +172,7 @@ def verdicts_section(summaries: dict[str, dict[str, Any]]) -> list[str]:
     lines = [
         "## Verdicts on the declared claims",
         "",
-        RULE,
+        rule(claim_set or paper_claims()),
         "",
         "| env | pair | primary measure | claimed difference | seeds per variant (look) | difference [interval] "
         "| verdict |",
