@@ -119,6 +119,10 @@ def resolve_settings(sources: SettingSources, env_id: str, variant: str) -> Sett
     chosen = VARIANTS[named.base if named else variant]
     algo = chosen.algo(sources.algo)
     entry = None if chosen.caps else sources.conf_entries.get((env_id, chosen.policy))
+    if named and named.conf_entries:
+        entry = named.conf_entry(env_id)
+        if entry is None:
+            raise ValueError(f"variant {variant}: its conf_file has no entry for {env_id} (nor a default)")
     preset = {**sources.overrides, **sources.env_overrides.get(env_id, {})}
     if entry is not None:
         preset = {key: value for key, value in preset.items() if key == "n_timesteps"}

@@ -94,12 +94,19 @@ class NamedVariant:
     :param head: Head options (:data:`HEAD_OPTIONS` of the base's head), put into ``policy_kwargs``
     :param settings: rl-zoo3 settings over every other source (the variant's level of ``resolve_settings``)
     :param label: How reports name it
+    :param conf_entries: Env id (or ``default``) -> the entry of an rl-zoo3 ``--conf-file`` that replaces the
+        registry's for this variant (empty: the registry's, or the command's ``--conf-file``)
     """
 
     base: str
     head: Mapping[str, Any] = field(default_factory=dict)
     settings: Mapping[str, Any] = field(default_factory=dict)
     label: str = ""
+    conf_entries: Mapping[str, dict[str, Any]] = field(default_factory=dict)
+
+    def conf_entry(self, env_id: str) -> dict[str, Any] | None:
+        """The conf file's entry of ``env_id`` (else its ``default``), or None without a conf file."""
+        return self.conf_entries.get(env_id, self.conf_entries.get("default"))
 
     def with_head(self, settings: dict[str, Any]) -> dict[str, Any]:
         """``settings`` with the head options merged into their ``policy_kwargs``."""

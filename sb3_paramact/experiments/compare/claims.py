@@ -20,6 +20,7 @@ import yaml
 from sb3_paramact.common.atomic import atomic_write_text
 from sb3_paramact.experiments.common.variants import HEAD_OPTIONS, VARIANTS, NamedVariant, head_family
 from sb3_paramact.experiments.sequential import SIDES, Design
+from sb3_paramact.zoo.registry import read_conf_file
 
 #: Per-seed measures a claim can rest on (keys of the report's per-variant summary), with their names.
 MEASURES: dict[str, str] = {
@@ -164,7 +165,7 @@ def _text(path: Path, where: str, value: Any) -> str:
 
 _CLAIM_KEYS = ("env", "new", "baseline", "measure", "direction", "size", "paired", "max_seeds")
 _CLAIM_OPTIONAL = ("first", "round", "sides", "source", "declared", "seen", "sd", "run_seconds")
-_VARIANT_KEYS = ("base", "head", "settings", "label")
+_VARIANT_KEYS = ("base", "head", "settings", "label", "conf_file")
 
 
 def _variant(path: Path, name: Any, value: Any) -> NamedVariant:
@@ -185,7 +186,14 @@ def _variant(path: Path, name: Any, value: Any) -> NamedVariant:
             path, f"{where}.settings", f"must be a mapping of rl-zoo3 settings other than policy, got {settings!r}"
         )
     label = _text(path, f"{where}.label", entry["label"]) if "label" in entry else name
-    return NamedVariant(base, dict(head), dict(settings), label)
+    conf: dict[str, dict[str, Any]] = {}
+    if "conf_file" in entry:
+        conf_path = path.parent / _text(path, f"{where}.conf_file", entry["conf_file"])
+        try:
+            conf = read_conf_file(conf_path)
+        except ValueError as error:
+            raise _fail(path, f"{where}.conf_file", f"(an rl-zoo3 hyperparameter file): {error}") from None
+    return NamedVariant(base, dict(head), dict(settings), label, conf)
 
 
 def _claim(path: Path, k: int, value: Any, variants: list[str]) -> Claim:

@@ -220,16 +220,23 @@ def _bootstrap(interval: Sequence[float], most: int = 2) -> str:
     return f"{format_decimals(point, decimals)} [{format_decimals(low, decimals)}, {format_decimals(high, decimals)}]"
 
 
-def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> list[str]:
+def _order(labels: dict[str, str]) -> list[str]:
+    """The report's order of variants: the built-in ones', then a claims file's in its order."""
+    return [*ORDER, *(name for name in labels if name not in ORDER)]
+
+
+def _paper_table(
+    title: str, key: str, summaries: dict[str, dict[str, Any]], labels: dict[str, str] = LABELS
+) -> list[str]:
     envs = list(summaries)
     lines = [f"### {title}", "", "| | " + " | ".join(f"`{env}`" for env in envs) + " |", "|---" * (len(envs) + 1) + "|"]
-    ran = [v for v in ORDER if v in (BASELINE, NEW) or any(v in s["variants"] for s in summaries.values())]
+    ran = [v for v in _order(labels) if v in (BASELINE, NEW) or any(v in s["variants"] for s in summaries.values())]
     for variant in ran:
         cells = [
             _mean_std(summaries[env]["variants"][variant][key]) if variant in summaries[env]["variants"] else "not run"
             for env in envs
         ]
-        lines.append(f"| {LABELS[variant]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {labels[variant]} | " + " | ".join(cells) + " |")
     improvement_key = "episode_improvement" if key == "episode_reward" else "step_improvement"
     cells = [
         f"{_fmt(summaries[env]['comparison'][improvement_key])} %" if "comparison" in summaries[env] else "n/a"
@@ -238,13 +245,13 @@ def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> 
     return [*lines, "| Improvement | " + " | ".join(cells) + " |", ""]
 
 
-def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
+def _env_section(env: str, summary: dict[str, Any], labels: dict[str, str] = LABELS) -> list[str]:
     variants = summary["variants"]
-    present = [v for v in ORDER if v in variants]
+    present = [v for v in _order(labels) if v in variants]
     lines = [
         f"## `{env}`",
         "",
-        "| | " + " | ".join(LABELS[v] for v in present) + " |",
+        "| | " + " | ".join(labels[v] for v in present) + " |",
         "|---" * (len(present) + 1) + "|",
     ]
 
@@ -358,6 +365,7 @@ def write_report(
     store = open_store(out_dir)
     report_dir = report_dir or out_dir
     claims = claims or paper_claims()
+    labels = {**LABELS, **{name: variant.label for name, variant in claims.variants.items()}}
     records = [_named(store.load(spec.run_id), spec) for spec in specs if store.is_done(spec.run_id)]
     missing = [spec.run_id for spec in specs if not store.is_done(spec.run_id)]
     rows = episode_rows(records)
@@ -404,10 +412,10 @@ def write_report(
     ]
     lines += verdicts_section(summaries, claims)
     if summaries:
-        lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries)
-        lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)
+        lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries, labels)
+        lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries, labels)
     for env, summary in summaries.items():
-        lines += _env_section(env, summary)
+        lines += _env_section(env, summary, labels)
     lines += compute_log(records)
     report = report_dir / "report.md"
     atomic_write_text(report, "\n".join(lines))
