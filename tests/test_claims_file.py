@@ -313,3 +313,10 @@ def test_the_shipped_file_is_package_data() -> None:
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     assert "paper-claims.yaml" in data["sb3_paramact.experiments.compare"]
     assert parse_claims(PAPER_CLAIMS_FILE, PAPER_CLAIMS_FILE.read_text()).claims == CLAIMS
+
+
+def test_the_docs_page_s_claims_file_is_a_valid_one(tmp_path: Path) -> None:
+    page = (ROOT / "docs" / "claims.md").read_text()
+    text = page.split("```yaml\n", 1)[1].split("```", 1)[0]
+    claims = parse_claims(tmp_path / "my-claims.yaml", text)
+    assert [c.pair for c in claims.claims] == ["param-k3 vs classic"] and claims.variants["param-k3"].base == "param"
