@@ -135,6 +135,15 @@ def test_each_bad_field_is_one_line_naming_it_and_the_allowed_values(
     assert not (tmp_path / "out").exists()
 
 
+def test_a_missing_claims_file_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for option in ("--claims", "--plan"):
+        with pytest.raises(SystemExit) as code:
+            main([option, str(tmp_path / "nowhere.yaml"), "--out", str(tmp_path / "out")])
+        err = capsys.readouterr().err
+        assert code.value.code == 2 and err.count("\n") == 1, err
+        assert f"{option} '{tmp_path}/nowhere.yaml' cannot be read" in err
+
+
 def test_the_shipped_file_holds_today_s_claims_at_today_s_level() -> None:
     shipped = read_claims(PAPER_CLAIMS_FILE)
     assert shipped.claims == BEFORE == CLAIMS and shipped.family_level == 0.05 and not shipped.variants
@@ -280,7 +289,8 @@ def test_a_tiny_claims_grid_grows_until_decided_to_its_maximum_through_the_cli(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path, out = _claims_file(tmp_path), tmp_path / "grid"
-    argv = [*TINY, "--variants", "param-k3", "classic", "--claims", str(path), "--out", str(out), "--until-decided"]
+    argv = [*TINY, "--claims", str(path), "--out", str(out), "--until-decided"]  # its envs and variants: the claims'
+
     command = [sys.executable, "-m", "sb3_paramact.experiments.compare", *argv]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]

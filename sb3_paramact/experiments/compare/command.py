@@ -99,8 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="FILE",
         help="a claims file (YAML: docs/claims.md) whose claims the report judges and --until-decided grows, and "
-        "whose variants --variants may name; copied into --out with its checksum at the grid's first use, so "
-        "that a later change is refused (default: the paper's claims)",
+        "whose variants --variants may name (default --envs and --variants: the claims' own); copied into --out "
+        "with its checksum at the grid's first use, so that a later change is refused (default: the paper's claims)",
     )
     parser.add_argument(
         "--plan",
@@ -180,6 +180,11 @@ def grid_from_args(args: argparse.Namespace, claims: ClaimSet | None = None) -> 
     preset = preset_from_args(args)
     named = dict(claims.variants) if claims else {}
     variants = parse_variants(args.variants, [*VARIANTS, *named]) if args.variants else DEFAULT_VARIANTS
+    if claims and claims.claims:  # without --envs or --variants, the grid is the claims' own
+        if not args.variants:
+            variants = tuple(dict.fromkeys(v for claim in claims.claims for v in (claim.new, claim.baseline)))
+        if not args.envs:
+            preset = preset.with_changes(envs=tuple(dict.fromkeys(claim.env_id for claim in claims.claims)))
     for path in args.conf_files:
         check_regular_file(path, "--conf-file")  # before anything opens it: a FIFO would block the read
     if args.conf_files:
