@@ -310,7 +310,7 @@ def test_the_header_counts_the_seeds_the_report_holds() -> None:
     from sb3_paramact.experiments.compare.command import seeds_per_variant
 
     def specs(env: str, variant: str, n: int) -> list[Any]:
-        return [SimpleNamespace(env_id=env, variant=variant, seed=s) for s in range(n)]
+        return [SimpleNamespace(env_id=env, variant=variant, reported_as=variant, seed=s) for s in range(n)]
 
     alike = specs("A-v0", "param", 5) + specs("A-v0", "classic", 5) + specs("B-v0", "param", 5)
     assert seeds_per_variant(alike) == 5
