@@ -29,6 +29,7 @@ from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.plan import simulated_plan
 from sb3_paramact.experiments.compare.verdicts import judge
 from sb3_paramact.experiments.sequential import simulate_verdicts
+from tests.blocking import run_command_without
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -330,3 +331,10 @@ def test_the_docs_page_s_claims_file_is_a_valid_one(tmp_path: Path) -> None:
     text = page.split("```yaml\n", 1)[1].split("```", 1)[0]
     claims = parse_claims(tmp_path / "my-claims.yaml", text)
     assert [c.pair for c in claims.claims] == ["param-k3 vs classic"] and claims.variants["param-k3"].base == "param"
+
+
+def test_compare_s_help_and_its_claims_options_need_no_scipy_until_they_judge(tmp_path: Path) -> None:
+    help_ = run_command_without(["scipy"], ["compare", "--help"])
+    assert help_.returncode == 0 and "--claims FILE" in help_.stdout and "--plan FILE" in help_.stdout
+    bad = run_command_without(["scipy"], ["compare", "--claims", str(tmp_path / "none.yaml")])
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--claims" in bad.stderr, bad.stderr

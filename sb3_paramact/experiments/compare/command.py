@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_paramact.common.arguments import CommandParser
 from sb3_paramact.common.extras import MissingExtraError, report_missing_extra, require_extra
@@ -28,11 +28,13 @@ from sb3_paramact.experiments.common.progress import summary_counts
 from sb3_paramact.experiments.common.records import check_folder_of, check_regular_file
 from sb3_paramact.experiments.common.records import open_compare_store as open_store
 from sb3_paramact.experiments.common.variants import DEFAULT_VARIANTS, VARIANTS
-from sb3_paramact.experiments.compare.claims import ClaimSet, pin_claims, read_claims
 from sb3_paramact.experiments.compare.grid import build_grid, read_conf_entries
 from sb3_paramact.experiments.compare.presets import PRESETS
 from sb3_paramact.experiments.compare.spec import ENGINES, EPISODE_CUTS, RunSpec
 from sb3_paramact.zoo.settings import KNOWN_ALGOS
+
+if TYPE_CHECKING:  # the claims module needs scipy, which --help does not
+    from sb3_paramact.experiments.compare.claims import ClaimSet
 
 DEFAULT_PRESET = "quick"
 
@@ -198,8 +200,9 @@ def read_claims_option(path: Path | None, option: str = "--claims") -> ClaimSet 
     if path is None:
         return None
     check_regular_file(path, option)
-    claims = read_claims(path)
-    return claims
+    from sb3_paramact.experiments.compare.claims import read_claims
+
+    return read_claims(path)
 
 
 def check_has_runs(out: Path, specs: list[RunSpec]) -> None:
@@ -397,6 +400,8 @@ def main(argv: list[str] | None = None) -> int:
             check_has_runs(out, specs)
         out_dir = check_out_dir(out)
         report_dir = check_out_dir(args.report_dir, "--report-dir") if args.report_dir else out_dir
+        from sb3_paramact.experiments.compare.claims import pin_claims
+
         pin_claims(out_dir, claims, write=not args.report_only)
     except MissingExtraError as error:  # an env's own package (Box2D), found while the grid is checked
         return report_missing_extra(parser.prog, error)
