@@ -23,6 +23,7 @@ from sb3_paramact.experiments.common.records import open_compare_store as open_s
 from sb3_paramact.experiments.common.records import read_regular
 from sb3_paramact.experiments.common.variants import COMPARISONS
 from sb3_paramact.experiments.compare.claim_figures import claim_figures
+from sb3_paramact.experiments.compare.claims import ClaimSet, paper_claims
 from sb3_paramact.experiments.compare.figures import (
     BASELINE,
     LABELS,
@@ -144,8 +145,15 @@ def training_budget(runs: Sequence[dict[str, Any]]) -> str:
     return "; ".join(budgets)
 
 
-def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int | None = None) -> dict[str, Any]:
-    """The numbers of one environment's section of the report."""
+def summarise_env(
+    by_variant: dict[str, list[dict[str, Any]]],
+    reps: int | None = None,
+    pairs: Sequence[tuple[str, str]] = COMPARISONS,
+) -> dict[str, Any]:
+    """The numbers of one environment's section of the report.
+
+    :param pairs: (variant, the variant it is measured against), reported where both ran
+    """
     summary: dict[str, Any] = {"variants": {}}
     runs: list[dict[str, Any]]
     for variant, runs in by_variant.items():
@@ -180,7 +188,7 @@ def summarise_env(by_variant: dict[str, list[dict[str, Any]]], reps: int | None 
         summary["comparison"] = comparison.to_dict()
     summary["comparisons"] = {
         f"{new} vs {base}": _pair(summary["variants"][new], summary["variants"][base], reps)
-        for new, base in COMPARISONS
+        for new, base in pairs
         if new in by_variant and base in by_variant
     }
     return summary
@@ -221,16 +229,23 @@ def _bootstrap(interval: Sequence[float], most: int = 2) -> str:
     return f"{format_decimals(point, decimals)} [{format_decimals(low, decimals)}, {format_decimals(high, decimals)}]"
 
 
-def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> list[str]:
+def _order(labels: dict[str, str]) -> list[str]:
+    """The report's order of variants: the built-in ones', then a claims file's in its order."""
+    return [*ORDER, *(name for name in labels if name not in ORDER)]
+
+
+def _paper_table(
+    title: str, key: str, summaries: dict[str, dict[str, Any]], labels: dict[str, str] = LABELS
+) -> list[str]:
     envs = list(summaries)
     lines = [f"### {title}", "", "| | " + " | ".join(f"`{env}`" for env in envs) + " |", "|---" * (len(envs) + 1) + "|"]
-    ran = [v for v in ORDER if v in (BASELINE, NEW) or any(v in s["variants"] for s in summaries.values())]
+    ran = [v for v in _order(labels) if v in (BASELINE, NEW) or any(v in s["variants"] for s in summaries.values())]
     for variant in ran:
         cells = [
             _mean_std(summaries[env]["variants"][variant][key]) if variant in summaries[env]["variants"] else "not run"
             for env in envs
         ]
-        lines.append(f"| {LABELS[variant]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {labels[variant]} | " + " | ".join(cells) + " |")
     improvement_key = "episode_improvement" if key == "episode_reward" else "step_improvement"
     cells = [
         f"{_fmt(summaries[env]['comparison'][improvement_key])} %" if "comparison" in summaries[env] else "n/a"
@@ -239,13 +254,13 @@ def _paper_table(title: str, key: str, summaries: dict[str, dict[str, Any]]) -> 
     return [*lines, "| Improvement | " + " | ".join(cells) + " |", ""]
 
 
-def _env_section(env: str, summary: dict[str, Any]) -> list[str]:
+def _env_section(env: str, summary: dict[str, Any], labels: dict[str, str] = LABELS) -> list[str]:
     variants = summary["variants"]
-    present = [v for v in ORDER if v in variants]
+    present = [v for v in _order(labels) if v in variants]
     lines = [
         f"## `{env}`",
         "",
-        "| | " + " | ".join(LABELS[v] for v in present) + " |",
+        "| | " + " | ".join(labels[v] for v in present) + " |",
         "|---" * (len(present) + 1) + "|",
     ]
 
@@ -356,12 +371,20 @@ def provenance(records: Sequence[dict[str, Any]]) -> str:
     return "; ".join(f"{group}: {count} runs" for group, count in sorted(groups.items()))
 
 
+def _named(record: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
+    """The record as the report names its variant: a claims file's name in place of its base's."""
+    if not spec.name:
+        return record
+    return {**record, "config": {**record["config"], "variant": spec.name}}
+
+
 def write_report(
     out_dir: Path,
     specs: Sequence[RunSpec],
     header: dict[str, Any],
     reps: int | None = None,
     report_dir: Path | None = None,
+    claims: ClaimSet | None = None,
 ) -> Path:
     """Write ``runs.jsonl``, ``episodes.csv``, ``summary.json``, ``scores.npz`` and ``scores.json`` (the per-seed
     scores for rliable, :mod:`~sb3_paramact.experiments.compare.scores`), ``report.md`` and ``figures/`` for the grid.
@@ -372,11 +395,14 @@ def write_report(
     :param reps: Bootstrap repetitions (None: enumerated where few, else 50 000)
     :param report_dir: Where the report's files go (default ``out_dir``), so that two grids over one
         folder's runs (e.g. the paper's pair and the same runs beside CAPS) keep a report each
+    :param claims: The grid's claims (default: the shipped ones); their pairs are reported beside the usual ones
     :return: The path of ``report.md``
     """
     store = open_store(out_dir)
     report_dir = report_dir or out_dir
-    records = [store.load(spec.run_id) for spec in specs if store.is_done(spec.run_id)]
+    claims = claims or paper_claims()
+    labels = {**LABELS, **{name: variant.label for name, variant in claims.variants.items()}}
+    records = [_named(store.load(spec.run_id), spec) for spec in specs if store.is_done(spec.run_id)]
     missing = [spec.run_id for spec in specs if not store.is_done(spec.run_id)]
     rows = episode_rows(records)
 
@@ -389,8 +415,9 @@ def write_report(
     atomic_write_text(report_dir / "episodes.csv", text.getvalue())
 
     grouped = _by_env_variant(records)
-    summaries = {env: summarise_env(by_variant, reps=reps) for env, by_variant in grouped.items()}
-    judge(summaries)
+    pairs = list(dict.fromkeys([*COMPARISONS, *((claim.new, claim.baseline) for claim in claims.claims)]))
+    summaries = {env: summarise_env(by_variant, reps, pairs) for env, by_variant in grouped.items()}
+    judge(summaries, claims)
     atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
     write_scores(report_dir, summaries)
 
@@ -420,12 +447,12 @@ def write_report(
         "are few).",
         "",
     ]
-    lines += verdicts_section(summaries)
+    lines += verdicts_section(summaries, claims)
     if summaries:
-        lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries)
-        lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries)
+        lines += _paper_table("Episode reward (mean ± std; higher is better)", "episode_reward", summaries, labels)
+        lines += _paper_table("Step reward (mean ± std; higher is better)", "step_reward", summaries, labels)
     for env, summary in summaries.items():
-        lines += _env_section(env, summary)
+        lines += _env_section(env, summary, labels)
     lines += compute_log(records)
     report = report_dir / "report.md"
     atomic_write_text(report, "\n".join(lines))
