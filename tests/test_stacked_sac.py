@@ -148,11 +148,10 @@ def test_what_the_engine_cannot_run_for_sac_is_refused_by_name() -> None:
         StackedEngine.build(lambda s: _model("MlpPolicy", s, use_sde=True), [0, 1])
     with pytest.raises(NotStackable, match="use_sde"):
         check_stackable(_model("ParamTanhPolicy", 0, use_sde=True))
-    from sb3_contrib import TQC, CrossQ
+    from sb3_contrib import CrossQ
 
-    for algorithm in (TQC, CrossQ):
-        with pytest.raises(NotStackable, match=f"not yet TQC or CrossQ; got {algorithm.__name__}"):
-            StackedEngine([algorithm("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
+    with pytest.raises(NotStackable, match="not yet CrossQ; got CrossQ"):
+        StackedEngine([CrossQ("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
     check_stackable(_model("ClassicTanhPolicy", 0))
 
 

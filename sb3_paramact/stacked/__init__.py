@@ -1,10 +1,13 @@
-"""Many seeds in one process: N TD3/DDPG or SAC models trained together, each equal to its own SB3 ``learn``.
+"""Many seeds in one process: N TD3/DDPG, SAC or TQC models trained together, each equal to its own ``learn``.
 
 :class:`StackedEngine` runs SB3's collection per seed and one update over the seeds' stacked parameters
-(:class:`StackedTD3`, :class:`StackedSAC`); each seed keeps its own random streams, environment, buffer and
-callbacks, and its model is an ordinary SB3 model throughout. ``docs/stacked-seeds.md`` says how far it stays
+(:class:`StackedTD3`, :class:`StackedSAC`, and ``StackedTQC``, imported on first use as it needs sb3-contrib);
+each seed keeps its own random streams, environment, buffer and callbacks, and its model is an ordinary SB3 model
+throughout. ``docs/stacked-seeds.md`` says how far it stays
 equal to SB3 and how fast it is.
 """
+
+from typing import Any
 
 from sb3_paramact.stacked.engine import ENGINE_NAME, StackedEngine
 from sb3_paramact.stacked.groups import check_stackable
@@ -23,3 +26,11 @@ __all__ = [
     "StackedTD3",
     "check_stackable",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "StackedTQC":  # sb3-contrib is an optional extra
+        from sb3_paramact.stacked.tqc_update import StackedTQC
+
+        return StackedTQC
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

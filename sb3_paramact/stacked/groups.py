@@ -1,8 +1,9 @@
 """The stacked update of each algorithm the engine trains, the one list of them, and the checks built on it.
 
 :data:`GROUPS` names each algorithm's group (:class:`~sb3_paramact.stacked.update.StackedTD3` for TD3 and DDPG,
-:class:`~sb3_paramact.stacked.sac_update.StackedSAC` for SAC); the engine picks a model's group by its class,
-and what is not in the list is refused by name.
+:class:`~sb3_paramact.stacked.sac_update.StackedSAC` for SAC, :class:`~sb3_paramact.stacked.tqc_update.StackedTQC`
+for sb3-contrib's TQC when it is installed); the engine picks a model's group by its class, and what is not in the
+list is refused by name.
 """
 
 from __future__ import annotations
@@ -18,8 +19,20 @@ from sb3_paramact.stacked.sac_update import StackedSAC
 from sb3_paramact.stacked.streams import SeedStreams
 from sb3_paramact.stacked.update import StackedGroup, StackedTD3, check_algorithm, check_settings
 
+
+def _contrib_groups() -> tuple[type[StackedGroup], ...]:
+    """TQC's group when sb3-contrib (an optional extra) is installed, else none."""
+    try:
+        from sb3_paramact.stacked.tqc_update import StackedTQC
+    except ImportError as error:
+        if error.name is not None and error.name.split(".")[0] == "sb3_contrib":
+            return ()
+        raise
+    return (StackedTQC,)
+
+
 #: Each algorithm's stacked update, by the algorithm it trains (a subclass, as DDPG of TD3, trains too).
-GROUPS: tuple[type[StackedGroup], ...] = (StackedTD3, StackedSAC)
+GROUPS: tuple[type[StackedGroup], ...] = (StackedTD3, StackedSAC, *_contrib_groups())
 
 
 def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
@@ -27,7 +40,7 @@ def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
 
     :param model: A model
     :param label: Its name in the messages, e.g. its seed
-    :raises NotStackable: for an algorithm the engine does not train (TQC, CrossQ, PPO, ...), or a subclass with a
+    :raises NotStackable: for an algorithm the engine does not train (CrossQ, PPO, ...), or a subclass with a
         ``train`` of its own (CAPS), naming it
     """
     for group in GROUPS:
@@ -36,7 +49,7 @@ def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
             return group
     names = ", ".join(group.algorithm.__name__ for group in GROUPS)
     raise NotStackable(
-        f"the stacked engine trains {names} models and their subclasses (DDPG is a TD3), not yet TQC or CrossQ; "
+        f"the stacked engine trains {names} models and their subclasses (DDPG is a TD3), not yet CrossQ; "
         f"got {type(model).__name__} ({label})"
     )
 

@@ -93,6 +93,30 @@ class StackedSAC(StackedGroup):
             return None
         return th.stack([m.ent_coef_tensor.reshape(1) for m in self.models]).unsqueeze(-1)
 
+    def _entropy_step(
+        self, log_prob: th.Tensor, target_entropy: float, fixed: th.Tensor | None, losses: dict[str, list[th.Tensor]]
+    ) -> th.Tensor:
+        """Every seed's entropy coefficient ``(N, 1, 1)`` for this step, after its own step when it is learned.
+
+        :param log_prob: The actor samples' log-densities ``(N, B, 1)``
+        :param target_entropy: The models' target entropy
+        :param fixed: The fixed coefficients (:meth:`_ent_coefs`), or None when they are learned
+        :param losses: Where the coefficient (and its loss, when learned) of the step are appended
+        """
+        if self.log_ent_coef is not None and self.ent_coef_optimizer is not None:
+            log_ent_coef = self.log_ent_coef.params["log_ent_coef"].unsqueeze(-1)
+            ent_coef = th.exp(log_ent_coef.detach())
+            ent_coef_loss = -(log_ent_coef * (log_prob + target_entropy).detach()).mean(dim=(1, 2))
+            losses["ent_coef_loss"].append(ent_coef_loss.detach())
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.sum().backward()
+            self.ent_coef_optimizer.step()
+        else:
+            assert fixed is not None
+            ent_coef = fixed
+        losses["ent_coef"].append(ent_coef.reshape(-1))
+        return ent_coef
+
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``SAC.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
         optimizer states once read through ``state_dict``, as a save reads them, or after ``close``)."""
@@ -108,18 +132,7 @@ class StackedSAC(StackedGroup):
             gaussian = gaussian_forward(actor, self.actor.params, step["observations"])
             actions_pi, u = gaussian.sample(step["actor_noise"])
             log_prob = gaussian.log_prob(actions_pi, u).unsqueeze(-1)
-            if self.log_ent_coef is not None and self.ent_coef_optimizer is not None:
-                log_ent_coef = self.log_ent_coef.params["log_ent_coef"].unsqueeze(-1)
-                ent_coef = th.exp(log_ent_coef.detach())
-                ent_coef_loss = -(log_ent_coef * (log_prob + target_entropy).detach()).mean(dim=(1, 2))
-                losses["ent_coef_loss"].append(ent_coef_loss.detach())
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.sum().backward()
-                self.ent_coef_optimizer.step()
-            else:
-                assert fixed is not None
-                ent_coef = fixed
-            losses["ent_coef"].append(ent_coef.reshape(-1))
+            ent_coef = self._entropy_step(log_prob, target_entropy, fixed, losses)
             with th.no_grad():
                 next_gaussian = gaussian_forward(actor, self.actor.params, step["next_observations"])
                 next_actions, next_u = next_gaussian.sample(step["next_actor_noise"])

@@ -1,10 +1,12 @@
-"""SAC's squashed Gaussian actors on stacked weights: the Gaussian's parameters, the sample and its log-density.
+"""SAC's and TQC's squashed Gaussian actors on stacked weights: the Gaussian's parameters, the sample and its
+log-density.
 
-Three actors: SB3's own (``tanh(u)``, SB3's ``SquashedDiagGaussianDistribution`` with its ``1e-6`` in the
-log-density), and the package's two (:mod:`sb3_paramact.heads.stochastic`: ``tanh(k (u - x0))`` with ``k`` and
-``x0`` from the head's branches, or the classic head's mean then ``tanh(u)``, both with the exact density of
-:mod:`sb3_paramact.heads.distributions`). The noise of a sample is given, not drawn: each seed draws its own from
-its own stream, in the shape and order SB3 draws it (``torch.empty(shape).normal_()``, as ``Normal.rsample``).
+Three actors: SB3's own (or sb3-contrib's TQC actor, the same network: ``tanh(u)``, SB3's
+``SquashedDiagGaussianDistribution`` with its ``1e-6`` in the log-density), and the package's two
+(:mod:`sb3_paramact.heads.stochastic`: ``tanh(k (u - x0))`` with ``k`` and ``x0`` from the head's branches, or the
+classic head's mean then ``tanh(u)``, both with the exact density of :mod:`sb3_paramact.heads.distributions`). The
+noise of a sample is given, not drawn: each seed draws its own from its own stream, in the shape and order SB3
+draws it (``torch.empty(shape).normal_()``, as ``Normal.rsample``).
 """
 
 from __future__ import annotations
@@ -90,9 +92,19 @@ def gaussian_forward(actor: nn.Module, params: Params, obs: th.Tensor) -> Squash
         hidden = th.tanh(linear(_sub(params, "head.hidden"), pre_action))
         mean = linear(_sub(params, "head.output"), hidden)
         return SquashedGaussian(mean, log_std, None, None, actor.action_dist.squash, None)
-    if type(actor) is SACActor:
-        return SquashedGaussian(pre_action, log_std, None, None, "tanh", actor.action_dist.epsilon)  # type: ignore[attr-defined]
+    if type(actor) in _sb3_actors():
+        epsilon = float(actor.action_dist.epsilon)  # type: ignore[union-attr, arg-type]
+        return SquashedGaussian(pre_action, log_std, None, None, "tanh", epsilon)
     raise NotStackable(
-        "the stacked engine runs SB3's SAC actor and the package's StochasticParamTanh/StochasticClassicTanh "
-        f"actors, got {type(actor).__name__}"
+        "the stacked engine runs SB3's SAC actor, sb3-contrib's TQC actor and the package's "
+        f"StochasticParamTanh/StochasticClassicTanh actors, got {type(actor).__name__}"
     )
+
+
+def _sb3_actors() -> tuple[type[nn.Module], ...]:
+    """SB3's SAC actor and, when sb3-contrib is installed, TQC's (the same network and squashed Gaussian)."""
+    try:
+        from sb3_contrib.tqc.policies import Actor as TQCActor
+    except ImportError:
+        return (SACActor,)
+    return (SACActor, TQCActor)
