@@ -117,6 +117,20 @@ class StackedSAC(StackedGroup):
         losses["ent_coef"].append(ent_coef.reshape(-1))
         return ent_coef
 
+    def _actor_samples(
+        self, actor: Any, step: dict[str, th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The seeds' squashed actions and log-probabilities on the batch's observations (with gradients) and on
+        its next observations (without), from the noise the batch drew for them in SAC's order."""
+        gaussian = gaussian_forward(actor, self.actor.params, step["observations"])
+        actions_pi, u = gaussian.sample(step["actor_noise"])
+        log_prob = gaussian.log_prob(actions_pi, u).unsqueeze(-1)
+        with th.no_grad():
+            next_gaussian = gaussian_forward(actor, self.actor.params, step["next_observations"])
+            next_actions, next_u = next_gaussian.sample(step["next_actor_noise"])
+            next_log_prob = next_gaussian.log_prob(next_actions, next_u).unsqueeze(-1)
+        return actions_pi, log_prob, next_actions, next_log_prob
+
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``SAC.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
         optimizer states once read through ``state_dict``, as a save reads them, or after ``close``)."""
@@ -129,14 +143,9 @@ class StackedSAC(StackedGroup):
         losses: dict[str, list[th.Tensor]] = {"actor": [], "critic": [], "ent_coef": [], "ent_coef_loss": []}
         steps = draw_batches(self.models, self.seeds, self.streams, gradient_steps, batch_size, SAC_NOISE)
         for gradient_step, step in enumerate(steps):
-            gaussian = gaussian_forward(actor, self.actor.params, step["observations"])
-            actions_pi, u = gaussian.sample(step["actor_noise"])
-            log_prob = gaussian.log_prob(actions_pi, u).unsqueeze(-1)
+            actions_pi, log_prob, next_actions, next_log_prob = self._actor_samples(actor, step)
             ent_coef = self._entropy_step(log_prob, target_entropy, fixed, losses)
             with th.no_grad():
-                next_gaussian = gaussian_forward(actor, self.actor.params, step["next_observations"])
-                next_actions, next_u = next_gaussian.sample(step["next_actor_noise"])
-                next_log_prob = next_gaussian.log_prob(next_actions, next_u).unsqueeze(-1)
                 next_q = th.cat(
                     critic_forward(critic, self.critic_target.params, step["next_observations"], next_actions), dim=-1
                 )

@@ -63,14 +63,9 @@ class StackedTQC(StackedSAC):
         losses: dict[str, list[th.Tensor]] = {"actor": [], "critic": [], "ent_coef": [], "ent_coef_loss": []}
         steps = draw_batches(self.models, self.seeds, self.streams, gradient_steps, batch_size, SAC_NOISE)
         for gradient_step, step in enumerate(steps):
-            gaussian = gaussian_forward(actor, self.actor.params, step["observations"])
-            actions_pi, u = gaussian.sample(step["actor_noise"])
-            log_prob = gaussian.log_prob(actions_pi, u).unsqueeze(-1)
+            actions_pi, log_prob, next_actions, next_log_prob = self._actor_samples(actor, step)
             ent_coef = self._entropy_step(log_prob, target_entropy, fixed, losses)
             with th.no_grad():
-                next_gaussian = gaussian_forward(actor, self.actor.params, step["next_observations"])
-                next_actions, next_u = next_gaussian.sample(step["next_actor_noise"])
-                next_log_prob = next_gaussian.log_prob(next_actions, next_u).unsqueeze(-1)
                 next_quantiles = quantiles_forward(
                     critic, self.critic_target.params, step["next_observations"], next_actions
                 )
