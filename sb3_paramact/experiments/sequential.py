@@ -208,7 +208,7 @@ class Design:
         t interval (p at most the level of the look's boundary exactly when the interval excludes zero)."""
         n = self.looks[k - 1]
         a, b = np.asarray(new, np.float64)[:n], np.asarray(base, np.float64)[:n]
-        p = _paired_p(a, b) if self.paired else welch_p_value(a, b)
+        p = paired_p(a, b) if self.paired else welch_p_value(a, b)
         z = float(scipy_stats.norm.isf(p / 2)) if not math.isnan(p) else math.nan
         return stagewise_p(self.fractions, self.bounds, k, z)
 
@@ -259,9 +259,9 @@ def interval_at(new: np.ndarray, base: np.ndarray, level: float) -> tuple[float,
     return difference, difference - half, difference + half
 
 
-def _paired_p(new: np.ndarray, base: np.ndarray) -> float:
-    """Two-sided p of the paired t test of ``new - base`` (NaN below two pairs)."""
-    d = new - base
+def paired_p(new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray) -> float:
+    """Two-sided p of the paired t test of ``new - base`` (NaN below two pairs; 0 or 1 with no spread)."""
+    d = np.subtract(new, base, dtype=np.float64)
     if d.size < 2:
         return math.nan
     if np.ptp(d) == 0:

@@ -13,11 +13,10 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats as scipy_stats
 
 from sb3_paramact.experiments.adapt.adapt_config import CONTROL_ARMS, FINE_TUNING_ARMS, AdaptConfig
 from sb3_paramact.experiments.adapt.claims import LEVEL, MEASURES, AdaptClaim, claim_for
-from sb3_paramact.experiments.sequential import NOT_DECIDED, finished, looks_of, paired_interval_at
+from sb3_paramact.experiments.sequential import NOT_DECIDED, finished, looks_of, paired_interval_at, paired_p
 from sb3_paramact.experiments.stats import holm
 
 #: Per seed: the reward ``before`` the change, right ``after`` it, and at the last step of each arm.
@@ -70,16 +69,6 @@ class PairedTest:
     high: float
     p: float
     holm_p: float = math.nan
-
-
-def paired_p(new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray) -> float:
-    """Two-sided p of the paired t test of ``new - base`` (NaN below two pairs; 0 or 1 with no spread)."""
-    d = np.subtract(new, base, dtype=np.float64)
-    if d.size < 2:
-        return math.nan
-    if np.ptp(d) == 0:
-        return 1.0 if d[0] == 0 else 0.0
-    return float(scipy_stats.ttest_1samp(d, 0.0).pvalue)
 
 
 def paired_test(name: str, measure: str, new: Sequence[float], base: Sequence[float]) -> PairedTest:
