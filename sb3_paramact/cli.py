@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import os
+import signal
 import sys
 
 from sb3_paramact import _starting
@@ -47,8 +49,27 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``sb3-paramact``; returns the process exit code."""
-    args = sys.argv[1:] if argv is None else argv
+    """Run ``sb3-paramact``; returns the process exit code.
+
+    A reader that closes the output early (``sb3-paramact compare --plan FILE | head``) ends the command quietly
+    with the shell's SIGPIPE status, 141, instead of a traceback.
+    """
+    try:
+        return _dispatch(sys.argv[1:] if argv is None else argv)
+    except BrokenPipeError:
+        _silence_stdout()
+        return 128 + signal.SIGPIPE
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that the interpreter's final flush cannot fail again."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+
+
+def _dispatch(args: list[str]) -> int:
+    """Run the command named by ``args[0]`` with the rest of ``args``."""
     if not args:
         print(_usage(), file=sys.stderr)
         print(usage_error("sb3-paramact", "a command is required"), file=sys.stderr)

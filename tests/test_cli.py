@@ -187,3 +187,15 @@ def test_the_zoo_usage_names_are_the_algorithms_it_adds() -> None:
     from sb3_paramact.zoo.command import ZOO_ALGO_NAMES, zoo_caps_algos
 
     assert sorted(ZOO_ALGO_NAMES) == sorted(zoo_caps_algos())
+
+
+@pytest.mark.parametrize("argv", [["hyperparams", "--list"], ["--help"]], ids=["command", "top-level"])
+def test_a_reader_that_closes_early_ends_the_command_quietly_with_the_sigpipe_status(argv: list[str]) -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sb3_paramact", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert process.stdout is not None and process.stderr is not None
+    process.stdout.close()  # the reader is gone before the command writes its first line
+    error = process.stderr.read().decode()
+    assert process.wait(timeout=60) == 141, error
+    assert "Traceback" not in error and "BrokenPipeError" not in error, error
