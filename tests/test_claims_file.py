@@ -27,7 +27,7 @@ from sb3_paramact.experiments.compare.claims import (
 from sb3_paramact.experiments.compare.command import main
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.plan import simulated_plan
-from sb3_paramact.experiments.compare.verdicts import judge
+from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
 from sb3_paramact.experiments.sequential import simulate_verdicts
 from tests.blocking import run_command_without
 
@@ -338,3 +338,14 @@ def test_compare_s_help_and_its_claims_options_need_no_scipy_until_they_judge(tm
     assert help_.returncode == 0 and "--claims FILE" in help_.stdout and "--plan FILE" in help_.stdout
     bad = run_command_without(["scipy"], ["compare", "--claims", str(tmp_path / "none.yaml")])
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--claims" in bad.stderr, bad.stderr
+
+
+def test_a_paired_claim_s_report_names_the_paired_t_test_and_an_unpaired_one_welch_s() -> None:
+    paired_grid = ROOT / "results" / "quick-head-parts"
+    paired = "\n".join(
+        verdicts_section(json.loads((paired_grid / "summary.json").read_text()), read_claims(paired_grid / CLAIMS_COPY))
+    )
+    assert "the paired t interval of the per-seed differences" in paired
+    assert "stage-wise p of the paired t test at" in paired and "stage-wise p of the Welch test" not in paired
+    unpaired = "\n".join(verdicts_section(json.loads((ROOT / "results" / "paper-lite" / "summary.json").read_text())))
+    assert "stage-wise p of the Welch test at" in unpaired and "paired t" not in unpaired

@@ -23,7 +23,7 @@ _RULE = (
     "**Rule.** Each claim is declared in {place}, and its section below "
     "says when and which seeds had run by then: one primary measure (one score per training seed), a "
     "direction and a size. Its verdict reads the interval of the difference (first variant minus second, in "
-    "the measure's units; a Welch t interval of the per-seed scores): **held** when it excludes zero in the "
+    "the measure's units; {interval}): **held** when it excludes zero in the "
     "claimed direction (*held, smaller than claimed* when it also excludes the claimed size; *held, at least "
     "the claimed size* when it lies beyond it), **not held** when it excludes the claimed size, so that the "
     "claimed effect is ruled out at this budget (*not held, the opposite direction* when it lies wholly on "
@@ -45,7 +45,10 @@ def rule(claims: ClaimSet) -> str:
     """The report's paragraph on the rule, naming where ``claims`` are declared and their family-wise level."""
     shipped = claims.path is None or claims.path == PAPER_CLAIMS_FILE
     place = PAPER_CLAIMS_PLACE if shipped else f"the claims file `{claims.path}` (sha256 `{claims.sha256[:12]}`)"
-    return _RULE.format(place=place, level=100 * claims.family_level)
+    interval = "a Welch t interval of the per-seed scores"
+    if any(claim.paired for claim in claims.claims):
+        interval += ", or for a claim declared paired the paired t interval of the per-seed differences"
+    return _RULE.format(place=place, level=100 * claims.family_level, interval=interval)
 
 
 #: The rule of the shipped claims.
@@ -222,9 +225,10 @@ def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
     sd, sd_low, sd_high = entry["pooled_sd"]
     needed, final = entry["seeds_needed"], entry["final_test"]
     lines += ["", _declared_line(entry)]
+    test = "paired t" if entry["paired"] else "Welch"
     if final["n"]:
         lines.append(
-            f"- The final test, allowing for all the looks (stage-wise p of the Welch test at {final['n']} seeds "
+            f"- The final test, allowing for all the looks (stage-wise p of the {test} test at {final['n']} seeds "
             f"per variant): p = {_p(final['p'])} against the claim's level {entry['level']:.4g}."
         )
     lines += [
