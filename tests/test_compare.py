@@ -523,7 +523,6 @@ def test_the_stacked_engine_trains_a_cell_s_seeds_together_into_ordinary_runs(tm
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--algo", "crossq"], "--engine stacked trains"),
         (["--variants", "param-caps"], "--engine stacked trains"),
         (["--set", "policy_kwargs={net_arch: [8], weight_norm: true}"], "weight_norm"),
     ],

@@ -210,7 +210,7 @@ def test_numpy_streams_keep_the_gaussian_cache() -> None:
 
 
 def test_what_the_engine_cannot_run_is_refused_by_name() -> None:
-    with pytest.raises(NotStackable, match="not yet CrossQ; got PPO"):
+    with pytest.raises(NotStackable, match=r"\(DDPG is a TD3\); got PPO"):
         StackedEngine([PPO("MlpPolicy", "Pendulum-v1")], SeedStreams())
     with pytest.raises(ValueError, match="batch_size"):
         StackedEngine.build(lambda s: _model("td3", "MlpPolicy", s, batch_size=32 + s), [0, 1])

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3 import SAC
+from stable_baselines3 import A2C, SAC
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
 from sb3_paramact.stacked import NotStackable, SeedStreams, StackedEngine, StackedSAC, check_stackable
@@ -148,10 +148,8 @@ def test_what_the_engine_cannot_run_for_sac_is_refused_by_name() -> None:
         StackedEngine.build(lambda s: _model("MlpPolicy", s, use_sde=True), [0, 1])
     with pytest.raises(NotStackable, match="use_sde"):
         check_stackable(_model("ParamTanhPolicy", 0, use_sde=True))
-    from sb3_contrib import CrossQ
-
-    with pytest.raises(NotStackable, match="not yet CrossQ; got CrossQ"):
-        StackedEngine([CrossQ("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
+    with pytest.raises(NotStackable, match="got A2C"):
+        StackedEngine([A2C("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
     check_stackable(_model("ClassicTanhPolicy", 0))
 
 

@@ -159,10 +159,10 @@ def test_what_the_engine_cannot_run_for_tqc_is_refused_by_name() -> None:
         StackedEngine.build(lambda s: _model("MlpPolicy", s, use_sde=True), [0, 1])
     with pytest.raises(NotStackable, match="use_sde"):
         check_stackable(_model("ParamTanhPolicy", 0, use_sde=True))
-    from sb3_contrib import CrossQ
+    from stable_baselines3 import PPO
 
-    with pytest.raises(NotStackable, match=r"TQC models and their subclasses .*not yet CrossQ; got CrossQ"):
-        StackedEngine([CrossQ("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
+    with pytest.raises(NotStackable, match=r"TQC, CrossQ models and their subclasses .*; got PPO"):
+        StackedEngine([PPO("MlpPolicy", "Pendulum-v1", device="cpu")], SeedStreams())
     from sb3_paramact.caps import CAPSTQC
 
     with pytest.raises(NotStackable, match="CAPSTQC has a train"):

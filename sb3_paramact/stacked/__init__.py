@@ -1,7 +1,8 @@
-"""Many seeds in one process: N TD3/DDPG, SAC or TQC models trained together, each equal to its own ``learn``.
+"""Many seeds in one process: N TD3/DDPG, SAC, TQC or CrossQ models trained together, each equal to its own ``learn``.
 
 :class:`StackedEngine` runs SB3's collection per seed and one update over the seeds' stacked parameters
-(:class:`StackedTD3`, :class:`StackedSAC`, and ``StackedTQC``, imported on first use as it needs sb3-contrib);
+(:class:`StackedTD3`, :class:`StackedSAC`, and ``StackedTQC`` and ``StackedCrossQ``, imported on first use as they
+need sb3-contrib);
 each seed keeps its own random streams, environment, buffer and callbacks, and its model is an ordinary SB3 model
 throughout. ``docs/stacked-seeds.md`` says how far it stays
 equal to SB3 and how fast it is.
@@ -33,4 +34,8 @@ def __getattr__(name: str) -> Any:
         from sb3_paramact.stacked.tqc_update import StackedTQC
 
         return StackedTQC
+    if name == "StackedCrossQ":
+        from sb3_paramact.stacked.crossq_update import StackedCrossQ
+
+        return StackedCrossQ
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

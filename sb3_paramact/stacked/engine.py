@@ -1,11 +1,11 @@
-"""Train N seeds of one TD3/DDPG/SAC/TQC setting together: SB3's own data collection per seed, one stacked update.
+"""Train N seeds of one TD3/DDPG/SAC/TQC/CrossQ setting together: SB3's own collection per seed, one stacked update.
 
 Each seed is an ordinary SB3 model with its own environment, replay buffer, action noise, logger and callbacks,
 built as SB3 builds it (``seed=s``). :class:`StackedEngine` runs SB3's ``learn`` loop for all of them at once:
 each model collects its ``train_freq`` steps with SB3's ``collect_rollouts`` (its callbacks run there, so they
 evaluate, log and save as they do under ``learn``), then one stacked update of their algorithm
-(:mod:`~sb3_paramact.stacked.groups`: TD3's, SAC's or TQC's) trains every seed, and the new weights go back into the
-models. Every piece of work of seed ``s`` runs with seed ``s``'s global random streams
+(:mod:`~sb3_paramact.stacked.groups`: TD3's, SAC's, TQC's or CrossQ's) trains every seed, and the new weights go
+back into the models. Every piece of work of seed ``s`` runs with seed ``s``'s global random streams
 (:class:`~sb3_paramact.stacked.streams.SeedStreams`).
 
 Callbacks may read, change and save the models, as under ``learn``: the update starts from the models' weights
@@ -32,7 +32,7 @@ ENGINE_NAME = "stacked"
 
 
 class StackedEngine:
-    """N TD3/DDPG, SAC or TQC models that train together; each ends as ``learn`` would leave it, up to float32 rounding.
+    """N TD3/DDPG, SAC, TQC or CrossQ models that train together; each ends as ``learn`` leaves it, up to rounding.
 
     Make one with :meth:`build`, which builds each model and keeps the random streams its seeding left (building
     the next model reseeds the global generators, so models built elsewhere have lost theirs).

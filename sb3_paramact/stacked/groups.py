@@ -2,7 +2,8 @@
 
 :data:`GROUPS` names each algorithm's group (:class:`~sb3_paramact.stacked.update.StackedTD3` for TD3 and DDPG,
 :class:`~sb3_paramact.stacked.sac_update.StackedSAC` for SAC, :class:`~sb3_paramact.stacked.tqc_update.StackedTQC`
-for sb3-contrib's TQC when it is installed); the engine picks a model's group by its class, and what is not in the
+and :class:`~sb3_paramact.stacked.crossq_update.StackedCrossQ` for sb3-contrib's TQC and CrossQ when it is
+installed); the engine picks a model's group by its class, and what is not in the
 list is refused by name.
 """
 
@@ -21,14 +22,15 @@ from sb3_paramact.stacked.update import StackedGroup, StackedTD3, check_algorith
 
 
 def _contrib_groups() -> tuple[type[StackedGroup], ...]:
-    """TQC's group when sb3-contrib (an optional extra) is installed, else none."""
+    """TQC's and CrossQ's groups when sb3-contrib (an optional extra) is installed, else none."""
     try:
+        from sb3_paramact.stacked.crossq_update import StackedCrossQ
         from sb3_paramact.stacked.tqc_update import StackedTQC
     except ImportError as error:
         if error.name is not None and error.name.split(".")[0] == "sb3_contrib":
             return ()
         raise
-    return (StackedTQC,)
+    return (StackedTQC, StackedCrossQ)
 
 
 #: Each algorithm's stacked update, by the algorithm it trains (a subclass, as DDPG of TD3, trains too).
@@ -40,7 +42,7 @@ def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
 
     :param model: A model
     :param label: Its name in the messages, e.g. its seed
-    :raises NotStackable: for an algorithm the engine does not train (CrossQ, PPO, ...), or a subclass with a
+    :raises NotStackable: for an algorithm the engine does not train (PPO, ...), or a subclass with a
         ``train`` of its own (CAPS), naming it
     """
     for group in GROUPS:
@@ -49,7 +51,7 @@ def group_class(model: Any, label: str = "the model") -> type[StackedGroup]:
             return group
     names = ", ".join(group.algorithm.__name__ for group in GROUPS)
     raise NotStackable(
-        f"the stacked engine trains {names} models and their subclasses (DDPG is a TD3), not yet CrossQ; "
+        f"the stacked engine trains {names} models and their subclasses (DDPG is a TD3); "
         f"got {type(model).__name__} ({label})"
     )
 

@@ -18,6 +18,7 @@ from stable_baselines3.td3.policies import Actor
 from torch import nn
 
 from sb3_paramact.heads.layers import ClassicTanh, ParamTanh
+from sb3_paramact.stacked.batch_renorm import batch_renorm, is_renorm
 from sb3_paramact.td3.policies import ClassicTanhActor, ParamTanhActor
 
 Params = dict[str, th.Tensor]
@@ -48,18 +49,22 @@ def linear(params: Params, x: th.Tensor) -> th.Tensor:
 
 
 def sequential(module: nn.Module | list[tuple[str, nn.Module]], params: Params, x: th.Tensor) -> th.Tensor:
-    """An ``nn.Sequential`` (or some of its named layers) of ``nn.Linear`` and elementwise layers, SB3's
-    ``create_mlp``, on stacked weights."""
+    """An ``nn.Sequential`` (or some of its named layers) of ``nn.Linear``, elementwise layers and sb3-contrib's
+    ``BatchRenorm`` (CrossQ's; ``params`` then holds its running statistics too), SB3's ``create_mlp``, on stacked
+    weights."""
     layers = list(module.named_children()) if isinstance(module, nn.Module) else module
     for name, layer in layers:
         if isinstance(layer, nn.Linear):
             x = linear(_sub(params, name), x)
         elif isinstance(layer, ELEMENTWISE):
             x = layer(x)
+        elif is_renorm(layer):
+            x = batch_renorm(layer, _sub(params, name), x)
         else:
             raise NotStackable(
                 "the stacked engine runs nn.Linear and elementwise activations "
-                f"({', '.join(c.__name__ for c in ELEMENTWISE)}) in an actor's or critic's layers, "
+                f"({', '.join(c.__name__ for c in ELEMENTWISE)}) and CrossQ's BatchRenorm in an actor's or critic's "
+                "layers, "
                 f"got {type(layer).__name__}"
             )
     return x
@@ -236,6 +241,7 @@ class StackedModule:
 
     def copy_to_modules(self) -> None:
         """Write the stacked values into the modules."""
-        with th.no_grad():
-            th._foreach_copy_(self._all_own, self._all_slices)
+        if self._all_own:  # a stack of no tensors: CrossQ's statistics without BatchRenorm layers
+            with th.no_grad():
+                th._foreach_copy_(self._all_own, self._all_slices)
         self._written = self._versions()

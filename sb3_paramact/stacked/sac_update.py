@@ -54,6 +54,10 @@ class StackedSAC(StackedGroup):
         self.stacks = [self.actor, self.critic, self.critic_target]
         self.actor_optimizer = self._follow_optimizers(self.actor, [m.actor.optimizer for m in models])
         self.critic_optimizer = self._follow_optimizers(self.critic, [m.critic.optimizer for m in models])
+        self._stack_entropy_coefficients(models)
+
+    def _stack_entropy_coefficients(self, models: Sequence[Any]) -> None:
+        """Stack the models' learned entropy coefficients and follow their optimizers (nothing when fixed)."""
         #: The learned entropy coefficients' logarithms, ``params["log_ent_coef"]`` ``(N, 1)`` (None: fixed).
         self.log_ent_coef: StackedModule | None = None
         self.ent_coef_optimizer: th.optim.Optimizer | None = None
@@ -70,7 +74,7 @@ class StackedSAC(StackedGroup):
         ``j``'s sample drawn when its action is asked for (in seed ``j``'s streams)."""
         obs = th.as_tensor(np.stack([m._last_obs for m in self.models]))  # type: ignore[misc]
         with th.no_grad():
-            gaussian = gaussian_forward(self.actor.template, self.actor.params, obs)
+            gaussian = gaussian_forward(self.actor.template, self._actor_params(), obs)
 
         def action(j: int) -> np.ndarray:
             mine = gaussian.of_seed(j)
@@ -80,6 +84,10 @@ class StackedSAC(StackedGroup):
             return as_predicted(self.models[j], squashed.cpu().numpy())
 
         return action
+
+    def _actor_params(self) -> dict[str, th.Tensor]:
+        """What the stacked actor's forward pass reads: its parameters (CrossQ's adds its running statistics)."""
+        return self.actor.params
 
     def probe(self, obs: th.Tensor) -> None:
         with th.no_grad():
@@ -103,19 +111,28 @@ class StackedSAC(StackedGroup):
         :param fixed: The fixed coefficients (:meth:`_ent_coefs`), or None when they are learned
         :param losses: Where the coefficient (and its loss, when learned) of the step are appended
         """
-        if self.log_ent_coef is not None and self.ent_coef_optimizer is not None:
-            log_ent_coef = self.log_ent_coef.params["log_ent_coef"].unsqueeze(-1)
-            ent_coef = th.exp(log_ent_coef.detach())
-            ent_coef_loss = -(log_ent_coef * (log_prob + target_entropy).detach()).mean(dim=(1, 2))
-            losses["ent_coef_loss"].append(ent_coef_loss.detach())
-            self.ent_coef_optimizer.zero_grad()
-            ent_coef_loss.sum().backward()
-            self.ent_coef_optimizer.step()
-        else:
-            assert fixed is not None
-            ent_coef = fixed
+        ent_coef = self._entropy_coefficient(fixed)
+        self._ent_coef_update(log_prob, target_entropy, losses)
         losses["ent_coef"].append(ent_coef.reshape(-1))
         return ent_coef
+
+    def _entropy_coefficient(self, fixed: th.Tensor | None) -> th.Tensor:
+        """Every seed's entropy coefficient ``(N, 1, 1)`` as it stands now (read before its step)."""
+        if self.log_ent_coef is None:
+            assert fixed is not None
+            return fixed
+        return th.exp(self.log_ent_coef.params["log_ent_coef"].detach()).unsqueeze(-1)
+
+    def _ent_coef_update(self, log_prob: th.Tensor, target_entropy: float, losses: dict[str, list[th.Tensor]]) -> None:
+        """One Adam step of every seed's learned ``log_ent_coef`` (none when the coefficients are fixed)."""
+        if self.log_ent_coef is None or self.ent_coef_optimizer is None:
+            return
+        log_ent_coef = self.log_ent_coef.params["log_ent_coef"].unsqueeze(-1)
+        ent_coef_loss = -(log_ent_coef * (log_prob + target_entropy).detach()).mean(dim=(1, 2))
+        losses["ent_coef_loss"].append(ent_coef_loss.detach())
+        self.ent_coef_optimizer.zero_grad()
+        ent_coef_loss.sum().backward()
+        self.ent_coef_optimizer.step()
 
     def _actor_samples(
         self, actor: Any, step: dict[str, th.Tensor]
@@ -130,6 +147,18 @@ class StackedSAC(StackedGroup):
             next_actions, next_u = next_gaussian.sample(step["next_actor_noise"])
             next_log_prob = next_gaussian.log_prob(next_actions, next_u).unsqueeze(-1)
         return actions_pi, log_prob, next_actions, next_log_prob
+
+    def _actor_update(
+        self, ent_coef: th.Tensor, log_prob: th.Tensor, q_pi: th.Tensor, losses: dict[str, list[th.Tensor]]
+    ) -> None:
+        """One Adam step of every seed's actor on ``ent_coef * log_prob - min(q_pi)`` (the batch's mean, per seed),
+        its loss recorded in ``losses["actor"]``; ``q_pi`` holds the critics' values side by side on its last axis."""
+        min_q_pi, _ = th.min(q_pi, dim=-1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_q_pi).mean(dim=(1, 2))
+        losses["actor"].append(actor_loss.detach())
+        self.actor_optimizer.zero_grad()
+        actor_loss.sum().backward()
+        self.actor_optimizer.step()
 
     def train(self, gradient_steps: int, batch_size: int) -> None:
         """``SAC.train(gradient_steps, batch_size)`` for every model; the models hold the results afterwards (their
@@ -163,12 +192,7 @@ class StackedSAC(StackedGroup):
             # critic step's zero_grad throws away; the actor's gradient is the same either way.
             frozen = {name: tensor.detach() for name, tensor in self.critic.params.items()}
             q_pi = th.cat(critic_forward(critic, frozen, step["observations"], actions_pi), dim=-1)
-            min_q_pi, _ = th.min(q_pi, dim=-1, keepdim=True)
-            actor_loss = (ent_coef * log_prob - min_q_pi).mean(dim=(1, 2))
-            losses["actor"].append(actor_loss.detach())
-            self.actor_optimizer.zero_grad()
-            actor_loss.sum().backward()
-            self.actor_optimizer.step()
+            self._actor_update(ent_coef, log_prob, q_pi, losses)
             if gradient_step % first.target_update_interval == 0:
                 _polyak(self.critic, self.critic_target, first.tau)
         self._log(gradient_steps, losses)

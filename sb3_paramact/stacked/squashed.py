@@ -1,7 +1,7 @@
-"""SAC's and TQC's squashed Gaussian actors on stacked weights: the Gaussian's parameters, the sample and its
+"""SAC's, TQC's and CrossQ's squashed Gaussian actors on stacked weights: the Gaussian's parameters, the sample and its
 log-density.
 
-Three actors: SB3's own (or sb3-contrib's TQC actor, the same network: ``tanh(u)``, SB3's
+Three actors: SB3's own (or sb3-contrib's TQC or CrossQ actor, the same network: ``tanh(u)``, SB3's
 ``SquashedDiagGaussianDistribution`` with its ``1e-6`` in the log-density), and the package's two
 (:mod:`sb3_paramact.heads.stochastic`: ``tanh(k (u - x0))`` with ``k`` and ``x0`` from the head's branches, or the
 classic head's mean then ``tanh(u)``, both with the exact density of :mod:`sb3_paramact.heads.distributions`). The
@@ -96,15 +96,17 @@ def gaussian_forward(actor: nn.Module, params: Params, obs: th.Tensor) -> Squash
         epsilon = float(actor.action_dist.epsilon)  # type: ignore[union-attr, arg-type]
         return SquashedGaussian(pre_action, log_std, None, None, "tanh", epsilon)
     raise NotStackable(
-        "the stacked engine runs SB3's SAC actor, sb3-contrib's TQC actor and the package's "
+        "the stacked engine runs SB3's SAC actor, sb3-contrib's TQC and CrossQ actors and the package's "
         f"StochasticParamTanh/StochasticClassicTanh actors, got {type(actor).__name__}"
     )
 
 
 def _sb3_actors() -> tuple[type[nn.Module], ...]:
-    """SB3's SAC actor and, when sb3-contrib is installed, TQC's (the same network and squashed Gaussian)."""
+    """SB3's SAC actor and, when sb3-contrib is installed, TQC's and CrossQ's (the same squashed Gaussian; CrossQ's
+    trunk adds its ``BatchRenorm`` layers, which :func:`~sb3_paramact.stacked.modules.sequential` runs)."""
     try:
+        from sb3_contrib.crossq.policies import Actor as CrossQActor
         from sb3_contrib.tqc.policies import Actor as TQCActor
     except ImportError:
         return (SACActor,)
-    return (SACActor, TQCActor)
+    return (SACActor, TQCActor, CrossQActor)

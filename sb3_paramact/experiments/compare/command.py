@@ -81,8 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine",
         choices=ENGINES,
         help="what trains the runs: sb3 (SB3's learn, one seed per worker; the default) or stacked (each cell's "
-        "seeds together in one worker, DDPG/TD3/SAC/TQC only: docs/stacked-seeds.md); runs of the two engines have "
-        "different ids, so a report never pools them",
+        "seeds together in one worker, DDPG/TD3/SAC/TQC/CrossQ only: docs/stacked-seeds.md); runs of the two "
+        "engines have different ids, so a report never pools them",
     )
     parser.add_argument(
         "--bootstrap-reps",

@@ -31,7 +31,7 @@ from sb3_paramact.stacked import ENGINE_NAME, StackedEngine, check_stackable
 from sb3_paramact.zoo.building import build_callbacks, build_model
 
 #: The algorithms the stacked engine trains.
-STACKED_ALGOS: tuple[str, ...] = ("ddpg", "td3", "sac", "tqc")
+STACKED_ALGOS: tuple[str, ...] = ("ddpg", "td3", "sac", "tqc", "crossq")
 
 
 @dataclass(frozen=True)
