@@ -1,14 +1,19 @@
 """Steps per second per seed: the stacked engine at N seeds against SB3 training one seed, on one core.
 
-For each network size, SB3 trains one seed (``DDPG(...).learn``) and the engine trains N seeds of the same
-setting (``StackedEngine.build(...).learn``), one after the other in this process, one torch thread. The
-rates are end to end: environment steps, replay buffer, exploration noise, updates, SB3's logging; no
-evaluation callbacks. Each figure is the median of ``--repeats`` runs, and the time inside the stacked update
-is shown apart, to say where the time goes. The default setting is the paper's DDPG with the ParamTanh head
-on LunarLanderContinuous-v3, batch 256.
+For each network size, SB3 trains one seed (``DDPG(...).learn``, or SAC's, TQC's, CrossQ's) and the engine
+trains N seeds of the same setting (``StackedEngine.build(...).learn``), one after the other in this process,
+one torch thread. The rates are end to end: environment steps, replay buffer, exploration, updates, SB3's
+logging; no evaluation callbacks. Each figure is the median of ``--repeats`` runs, and the time inside the
+stacked update is shown apart, to say where the time goes. The default setting is the paper's DDPG with the
+ParamTanh head on LunarLanderContinuous-v3, batch 256.
+
+The arithmetic limit: ``torch.utils.flop_counter`` counts the matrix-product FLOPs of one stacked update (per
+seed), and one large ``mm`` measures what this core does per second; their ratio is the most seed-updates per
+second any engine could reach here, and "of limit" is how far the engine's update is from it.
 
     python benchmarks/stacked_seeds.py                                   # [64, 64] and [400, 300], N = 1, 8, 16, 32
     python benchmarks/stacked_seeds.py --nets 64,64 --seeds 1 16 --steps 600 --repeats 3
+    python benchmarks/stacked_seeds.py --algo sac --nets 64,64 zoo       # zoo: the algorithm's rl-zoo3 size
 """
 
 from __future__ import annotations
@@ -18,60 +23,119 @@ import platform
 import resource
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from importlib import import_module
 from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3 import DDPG, TD3
+import yaml
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from torch.utils.flop_counter import FlopCounterMode
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.stacked import StackedEngine, StackedTD3
+from sb3_paramact.stacked import StackedEngine
 from sb3_paramact.stacked.allocator import keep_freed_memory
+from sb3_paramact.stacked.groups import group_class
+from sb3_paramact.stacked.update import StackedGroup
+from sb3_paramact.zoo.registry import hyperparams_dir
 
-ALGOS: dict[str, type[TD3]] = {"ddpg": DDPG, "td3": TD3}
+# algorithm -> (module, class); the contrib ones need the ``contrib`` extra
+ALGOS: dict[str, tuple[str, str]] = {
+    "ddpg": ("stable_baselines3", "DDPG"),
+    "td3": ("stable_baselines3", "TD3"),
+    "sac": ("stable_baselines3", "SAC"),
+    "tqc": ("sb3_contrib", "TQC"),
+    "crossq": ("sb3_contrib", "CrossQ"),
+}
+NOISED = ("ddpg", "td3")  # the algorithms that explore with action noise (Gaussian, std 0.25, as the paper)
 
 
-def _factory(args: argparse.Namespace, net: list[int]) -> Callable[[int], TD3]:
-    def make(seed: int) -> TD3:
+def _zoo_net(algo: str, env: str) -> Any:
+    """The ``net_arch`` of the package's rl-zoo3 entry of ``algo`` on ``env``, or None for the algorithm's default."""
+    entries = yaml.safe_load((hyperparams_dir() / f"{algo}.yml").read_text())
+    return (entries.get(env) or {}).get("policy_kwargs", {}).get("net_arch")
+
+
+def _factory(args: argparse.Namespace, net: Any) -> Callable[[int], OffPolicyAlgorithm]:
+    module, name = ALGOS[args.algo]
+    algorithm = getattr(import_module(module), name)
+
+    def make(seed: int) -> OffPolicyAlgorithm:
         import gymnasium as gym
 
-        actions = gym.make(args.env).action_space.shape[0]  # type: ignore[index]
-        noise = NormalActionNoise(np.zeros(actions), np.full(actions, 0.25))
-        return ALGOS[args.algo](
-            args.policy,
-            args.env,
-            seed=seed,
-            learning_starts=args.warmup,
-            batch_size=256,
-            action_noise=noise,
-            policy_kwargs={"net_arch": net},
-        )
+        settings: dict[str, Any] = {"seed": seed, "learning_starts": args.warmup, "batch_size": 256}
+        if args.algo in NOISED:
+            actions = gym.make(args.env).action_space.shape[0]  # type: ignore[index]
+            settings["action_noise"] = NormalActionNoise(np.zeros(actions), np.full(actions, 0.25))
+        if net is not None:
+            settings["policy_kwargs"] = {"net_arch": net}
+        return algorithm(args.policy, args.env, **settings)
 
     return make
 
 
 class _UpdateClock:
-    """Adds up the seconds spent in :meth:`StackedTD3.train` (sampling, update, copy into the models)."""
+    """Adds up the seconds spent in the stacked update's ``train`` (sampling, update, copy into the models)."""
 
-    def __init__(self) -> None:
+    def __init__(self, group: type[StackedGroup]) -> None:
         self.seconds = 0.0
-        self._original: Any = StackedTD3.train
+        self._group = group
+        self._original: Any = group.train
 
     def __enter__(self) -> _UpdateClock:
         clock, original = self, self._original
 
-        def timed(group: StackedTD3, *args: Any, **kwargs: Any) -> None:
+        def timed(group: StackedGroup, *args: Any, **kwargs: Any) -> None:
             start = time.perf_counter()
             original(group, *args, **kwargs)
             clock.seconds += time.perf_counter() - start
 
-        StackedTD3.train = timed  # type: ignore[method-assign,assignment]
+        self._group.train = timed  # type: ignore[method-assign,assignment]
         return self
 
     def __exit__(self, *exc: object) -> None:
-        StackedTD3.train = self._original  # type: ignore[method-assign]
+        self._group.train = self._original  # type: ignore[method-assign]
+
+
+@contextmanager
+def _counting(group: type[StackedGroup], counts: list[int]) -> Iterator[None]:
+    """Count the FLOPs of each call of ``group.train`` into ``counts``."""
+    original: Any = group.train
+
+    def counted(self: StackedGroup, *args: Any, **kwargs: Any) -> None:
+        with FlopCounterMode(display=False) as mode:
+            original(self, *args, **kwargs)
+        counts.append(mode.get_total_flops())
+
+    group.train = counted  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        group.train = original  # type: ignore[method-assign]
+
+
+def update_flops(make: Callable[[int], OffPolicyAlgorithm], warmup: int, updates: int = 6) -> float:
+    """The matrix-product FLOPs of one seed's update, averaged over ``updates`` gradient steps (a policy delay)."""
+    group, counts = group_class(make(0)), list[int]()
+    engine = StackedEngine.build(make, [0])
+    with _counting(group, counts):
+        engine.learn(warmup + updates)
+    return sum(counts) / max(len(counts), 1)
+
+
+def matmul_rate(size: int = 1024, repeats: int = 7) -> float:
+    """FLOPs per second of one ``size`` x ``size`` float32 ``mm`` on this thread (median of ``repeats``)."""
+    a, b = th.randn(size, size), th.randn(size, size)
+    th.mm(a, b)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        th.mm(a, b)
+        times.append(time.perf_counter() - start)
+    return 2 * size**3 / statistics.median(times)
 
 
 def _faults() -> int:
@@ -79,28 +143,49 @@ def _faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
-def _sb3_rate(make: Callable[[int], TD3], steps: int) -> tuple[float, float]:
+def _sb3_rate(make: Callable[[int], OffPolicyAlgorithm], steps: int) -> tuple[float, float]:
     model = make(0)
     faults, start = _faults(), time.perf_counter()
     model.learn(steps)
     return steps / (time.perf_counter() - start), (_faults() - faults) / steps
 
 
-def _engine_rate(make: Callable[[int], TD3], steps: int, n: int, tune: bool) -> tuple[float, float, float]:
+def _engine_rate(
+    make: Callable[[int], OffPolicyAlgorithm], steps: int, n: int, tune: bool
+) -> tuple[float, float, float, float]:
+    """The engine's seed-steps per second, its share of time in the update, faults per step, update seconds."""
     engine = StackedEngine.build(make, range(n), tune_allocator=tune)
-    with _UpdateClock() as clock:
+    with _UpdateClock(group_class(engine.models[0])) as clock:
         faults, start = _faults(), time.perf_counter()
         engine.learn(steps)
         seconds = time.perf_counter() - start
-    return steps * n / seconds, clock.seconds / seconds, (_faults() - faults) / steps
+    return steps * n / seconds, clock.seconds / seconds, (_faults() - faults) / steps, clock.seconds
 
 
-def main() -> None:
+def _nets(args: argparse.Namespace) -> list[tuple[str, str, Any]]:
+    """Each ``--nets`` entry as (its text, its label, the ``net_arch`` it gives; None for the algorithm's default)."""
+    nets: list[tuple[str, str, Any]] = []
+    for text in args.nets:
+        if text == "zoo":
+            net = _zoo_net(args.algo, args.env)
+            nets.append((text, f"zoo: {net if net is not None else 'the algorithm default'}", net))
+        else:
+            nets.append((text, text, [int(size) for size in text.split(",")]))
+    return nets
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algo", choices=sorted(ALGOS), default="ddpg")
     parser.add_argument("--policy", default="ParamTanhPolicy", help="ParamTanhPolicy, ClassicTanhPolicy or MlpPolicy")
     parser.add_argument("--env", default="LunarLanderContinuous-v3")
-    parser.add_argument("--nets", nargs="+", default=["64,64", "400,300"], help="hidden layer sizes, e.g. 64,64")
+    parser.add_argument(
+        "--nets",
+        nargs="+",
+        default=["64,64", "400,300"],
+        help="hidden layer sizes, e.g. 64,64; zoo: the package's rl-zoo3 entry of --algo on --env (or the "
+        "algorithm's default where it sets none)",
+    )
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8, 16, 32], help="N, seeds trained together")
     parser.add_argument("--steps", type=int, default=800, help="environment steps per seed (warm-up included)")
     parser.add_argument("--warmup", type=int, default=300, help="random steps before the first update")
@@ -112,45 +197,59 @@ def main() -> None:
         help="tuned: glibc's malloc keeps freed memory (the engine's default), set before the first run, so that SB3 "
         "runs with it too; default: the C library's own settings for both (the engine with tune_allocator=False)",
     )
+    return parser
+
+
+def main() -> None:
+    parser = _parser()
     args = parser.parse_args()
     if args.steps <= args.warmup:
         parser.error(f"--steps ({args.steps}) must exceed --warmup ({args.warmup})")
+    bad = [text for text in args.nets if text != "zoo" and not all(p.isdigit() for p in text.split(","))]
+    if bad:
+        parser.error(f"--nets takes sizes such as 64,64 or zoo; got {bad}")
     th.set_num_threads(1)
     tune = args.allocator == "tuned"
     if tune and not keep_freed_memory():
         print("the C library is not glibc: --allocator tuned changes nothing here")
+    rate = matmul_rate()
     print(
         f"{platform.processor() or platform.machine()}, torch {th.__version__}, one thread; {args.algo} {args.policy}"
     )
     print(
         f"{args.env}, batch 256, {args.steps} steps per seed of which {args.warmup} warm-up, median of {args.repeats}; "
-        f"allocator: {args.allocator}"
+        f"allocator: {args.allocator}; one 1024x1024 mm: {rate / 1e9:.1f} GFLOP/s"
     )
     print("SB3: one seed's steps per second. Engine: seed-steps per second (N seeds x steps / seconds), and")
     print("each seed's own steps per second; ratio: the engine's seed-steps per second over SB3's steps per second.")
+    print("of limit: the engine's seed-updates per second inside the update over the arithmetic limit (see --help).")
     print("faults: minor page faults per step (SB3: per step of its seed; engine: per step of all N seeds together).")
-    print(
-        f"{'net':>9} {'N':>3} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} {'ratio':>6} "
-        f"{'in update':>10} {'SB3 faults':>10} {'engine faults':>13}"
-    )
-    for net_text in args.nets:
-        net = [int(size) for size in net_text.split(",")]
+    for text, label, net in _nets(args):
         make = _factory(args, net)
+        flops = update_flops(make, args.warmup)
+        limit = rate / flops
+        print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
+        print(
+            f"{'net':>9} {'N':>3} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} {'ratio':>6} "
+            f"{'in update':>10} {'of limit':>9} {'SB3 faults':>10} {'engine faults':>13}"
+        )
         for n in args.seeds:
-            sb3, engine, share, sb3_faults, engine_faults = [], [], [], [], []
+            sb3, engine, share, of_limit, sb3_faults, engine_faults = [], [], [], [], [], []
             for _ in range(args.repeats):  # side by side: SB3 then the engine, in each repeat
-                rate, faults = _sb3_rate(make, args.steps)
-                sb3.append(rate)
+                steps_per_second, faults = _sb3_rate(make, args.steps)
+                sb3.append(steps_per_second)
                 sb3_faults.append(faults)
-                rate, in_update, faults = _engine_rate(make, args.steps, n, tune)
-                engine.append(rate)
+                steps_per_second, in_update, faults, update_seconds = _engine_rate(make, args.steps, n, tune)
+                engine.append(steps_per_second)
                 share.append(in_update)
+                of_limit.append(n * (args.steps - args.warmup) / update_seconds / limit)
                 engine_faults.append(faults)
             base, ours = statistics.median(sb3), statistics.median(engine)
             print(
-                f"{net_text:>9} {n:>3} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
-                f"{statistics.median(share):>9.0%} {statistics.median(sb3_faults):>10.1f} "
-                f"{statistics.median(engine_faults):>13.1f}"
+                f"{text:>9} "
+                f"{n:>3} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
+                f"{statistics.median(share):>9.0%} {statistics.median(of_limit):>8.0%} "
+                f"{statistics.median(sb3_faults):>10.1f} {statistics.median(engine_faults):>13.1f}"
             )
 
 
