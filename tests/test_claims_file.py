@@ -163,7 +163,28 @@ def test_the_shipped_claims_judge_the_committed_grids_as_before(grid: str) -> No
                 stats.pop("holm_p", None)
     judge(summaries)
     assert any(summary.get("claims") for summary in summaries.values())
-    assert json.dumps(summaries, sort_keys=True) == json.dumps(committed, sort_keys=True)
+    assert _same_up_to_rounding(summaries, committed)
+
+
+def _same_up_to_rounding(ours: object, theirs: object, where: str = "summary") -> bool:
+    """Whether two JSON trees are equal, floats within 1e-12 relative (the boundaries' numerical integration
+    rounds in the last digits as the machine and library builds change); raises naming the first difference."""
+    if isinstance(ours, float) and isinstance(theirs, float):
+        if not math.isclose(ours, theirs, rel_tol=1e-12, abs_tol=1e-15):
+            raise AssertionError(f"{where}: {ours!r} != {theirs!r}")
+    elif isinstance(ours, dict) and isinstance(theirs, dict):
+        if sorted(ours) != sorted(theirs):
+            raise AssertionError(f"{where}: keys {sorted(ours)} != {sorted(theirs)}")
+        for key in ours:
+            _same_up_to_rounding(ours[key], theirs[key], f"{where}/{key}")
+    elif isinstance(ours, list) and isinstance(theirs, list):
+        if len(ours) != len(theirs):
+            raise AssertionError(f"{where}: {len(ours)} items != {len(theirs)}")
+        for index, (mine, other) in enumerate(zip(ours, theirs, strict=True)):
+            _same_up_to_rounding(mine, other, f"{where}[{index}]")
+    elif type(ours) is not type(theirs) or ours != theirs:
+        raise AssertionError(f"{where}: {ours!r} != {theirs!r}")
+    return True
 
 
 def _claims_file(tmp_path: Path, text: str = GOOD) -> Path:

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 import torch as th
 from sb3_contrib import TQC
+from sb3_contrib.common.utils import quantile_huber_loss as contrib_quantile_huber_loss
 
 import sb3_paramact  # noqa: F401  (registers the policy names)
-from sb3_paramact.stacked import NotStackable, SeedStreams, StackedEngine, check_stackable
-from sb3_paramact.stacked.tqc_update import StackedTQC
+from sb3_paramact.stacked import NotStackable, SeedStreams, StackedEngine, check_stackable, tqc_update
+from sb3_paramact.stacked.allocator import MMAP_THRESHOLD
+from sb3_paramact.stacked.tqc_update import StackedTQC, quantile_huber_loss
 
 #: float32 rounding: a batched product sums in another order than a single one (as for TD3 and SAC).
 ATOL = 5e-6
@@ -107,6 +109,43 @@ def test_the_dropped_quantiles_change_the_update() -> None:
     StackedTQC([dropped], streams, [0]).train(gradient_steps=2, batch_size=32)
     StackedTQC([kept], streams, [1]).train(gradient_steps=2, batch_size=32)
     assert _max_difference(dropped, kept) > 1e-4
+
+
+def test_the_quantile_loss_in_chunks_of_seeds_equals_it_in_one_piece() -> None:
+    """Chunked as at large N (its pairwise tensors then stay below the mmap threshold): the same losses and
+    gradients, bit for bit, and each seed's loss is sb3-contrib's."""
+    generator = th.Generator().manual_seed(3)
+    current = th.randn(7, 32, 2, 5, generator=generator, requires_grad=True)
+    target = th.randn(7, 32, 1, 9, generator=generator)
+    whole = quantile_huber_loss(current, target, seeds_per_chunk=7)
+    (whole_grad,) = th.autograd.grad(whole.sum(), current)
+    for seeds_per_chunk in (1, 3):
+        chunked = quantile_huber_loss(current, target, seeds_per_chunk=seeds_per_chunk)
+        (chunked_grad,) = th.autograd.grad(chunked.sum(), current)
+        assert th.equal(chunked, whole) and th.equal(chunked_grad, whole_grad)
+    for seed in range(7):
+        expected = contrib_quantile_huber_loss(current[seed], target[seed], sum_over_quantiles=False)
+        assert th.allclose(whole[seed], expected, rtol=0, atol=ATOL)
+    with pytest.raises(ValueError, match="seeds_per_chunk"):
+        quantile_huber_loss(current, target, seeds_per_chunk=0)
+
+
+def test_the_default_chunk_keeps_each_pairwise_tensor_below_the_mmap_threshold(monkeypatch: Any) -> None:
+    """At TQC's defaults (256 samples, 2 critics of 25 quantiles, 46 kept) 16 seeds go in two chunks of at most
+    32 MiB of pairwise floats each; the losses are those of one piece."""
+    sizes: list[int] = []
+    one_piece = tqc_update._quantile_huber_loss
+
+    def recording(current: th.Tensor, target: th.Tensor) -> th.Tensor:
+        sizes.append(current[..., None].expand(*current.shape, target.shape[-1]).numel() * current.element_size())
+        return one_piece(current, target)
+
+    monkeypatch.setattr(tqc_update, "_quantile_huber_loss", recording)
+    generator = th.Generator().manual_seed(5)
+    current, target = th.randn(16, 256, 2, 25, generator=generator), th.randn(16, 256, 1, 46, generator=generator)
+    losses = quantile_huber_loss(current, target)
+    assert len(sizes) == 2 and max(sizes) <= MMAP_THRESHOLD
+    assert th.equal(losses, one_piece(current, target))
 
 
 #: Each policy with each entropy coefficient, and each coefficient with each drop (the update test has them all).

@@ -13,6 +13,7 @@ import torch as th
 from sb3_contrib import TQC
 from torch import nn
 
+from sb3_paramact.stacked.allocator import MMAP_THRESHOLD
 from sb3_paramact.stacked.modules import Params, critic_forward
 from sb3_paramact.stacked.sac_update import SAC_NOISE, StackedSAC
 from sb3_paramact.stacked.sampling import draw_batches
@@ -25,12 +26,31 @@ def quantiles_forward(critic: nn.Module, params: Params, obs: th.Tensor, actions
     return th.stack(critic_forward(critic, params, obs, actions), dim=2)
 
 
-def quantile_huber_loss(current: th.Tensor, target: th.Tensor) -> th.Tensor:
+def quantile_huber_loss(current: th.Tensor, target: th.Tensor, seeds_per_chunk: int | None = None) -> th.Tensor:
     """sb3-contrib's ``quantile_huber_loss(current, target, sum_over_quantiles=False)`` of each seed, ``(N,)``.
+
+    The pairwise tensors hold ``B * n_critics * n_quantiles * n_target_quantiles`` floats per seed (2.4 MB at TQC's
+    defaults), so they are built for a chunk of seeds at a time. Each chunk's blocks then stay below
+    :data:`~sb3_paramact.stacked.allocator.MMAP_THRESHOLD` and come from the heap, not from fresh pages; each
+    seed's loss is computed by the same operations either way.
 
     :param current: The quantiles ``(N, B, n_critics, n_quantiles)``
     :param target: The target quantiles ``(N, B, 1, n_target_quantiles)``
+    :param seeds_per_chunk: Seeds per chunk (default: as many as keep one pairwise tensor below the threshold)
     """
+    if seeds_per_chunk is None:
+        pairwise_bytes = current[0].numel() * target.shape[-1] * current.element_size()
+        seeds_per_chunk = max(1, MMAP_THRESHOLD // max(1, pairwise_bytes))
+    if seeds_per_chunk < 1:
+        raise ValueError(f"seeds_per_chunk must be at least 1, got {seeds_per_chunk}")
+    if current.shape[0] <= seeds_per_chunk:
+        return _quantile_huber_loss(current, target)
+    chunks = zip(current.split(seeds_per_chunk), target.split(seeds_per_chunk), strict=True)
+    return th.cat([_quantile_huber_loss(part, part_target) for part, part_target in chunks])
+
+
+def _quantile_huber_loss(current: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """:func:`quantile_huber_loss` of the seeds in ``current`` and ``target``, in one piece."""
     n_quantiles = current.shape[-1]
     cum_prob = ((th.arange(n_quantiles, device=current.device, dtype=th.float) + 0.5) / n_quantiles).view(1, 1, -1, 1)
     pairwise_delta = target.unsqueeze(-2) - current.unsqueeze(-1)
