@@ -368,5 +368,13 @@ def test_a_paired_claim_s_report_names_the_paired_t_test_and_an_unpaired_one_wel
     )
     assert "the paired t interval of the per-seed differences" in paired
     assert "stage-wise p of the paired t test at" in paired and "stage-wise p of the Welch test" not in paired
+    assert "a two-sided 5 % paired t test" in paired and "pairs for the claimed size" in paired
+    assert "5 % Welch test" not in paired and "Seed-to-seed sd (pooled)" not in paired
+    summary = json.loads((paired_grid / "summary.json").read_text())["Pendulum-v1"]
+    entry = summary["claims"]["param vs classic"]
+    new, base = (summary["variants"][name]["seed_caps_sm"] for name in ("param", "classic"))
+    n = min(len(new), len(base))
+    assert entry["difference_sd"][0] == pytest.approx(np.std(np.subtract(new[:n], base[:n]), ddof=1))
+    assert entry["plan_sd"] == entry["difference_sd"][0]
     unpaired = "\n".join(verdicts_section(json.loads((ROOT / "results" / "paper-lite" / "summary.json").read_text())))
     assert "stage-wise p of the Welch test at" in unpaired and "paired t" not in unpaired

@@ -17,8 +17,11 @@ from sb3_paramact.experiments.stats import (
     improvement_probability,
     iqm,
     iqm_interval,
+    paired_detectable_difference,
+    paired_seeds_needed,
     pooled_sd_interval,
     probability_of_improvement,
+    sd_interval,
     seeds_needed,
     stable_decimals,
     t_interval,
@@ -222,6 +225,45 @@ def test_seeds_needed_is_the_smallest_count_with_the_power() -> None:
         assert power(n, sd, difference) >= 0.8 > power(n - 1, sd, difference) - 1e-3
     assert seeds_needed(10.0, -20.0) == seeds_needed(10.0, 20.0)
     assert seeds_needed(100.0, 1e-6) > 1e16  # at once, not by counting
+
+
+def test_the_paired_detectable_difference_is_exact_for_the_paired_t_statistic() -> None:
+    # At the detectable difference a simulated paired t test of these differences has 80 % power.
+    from scipy import stats
+
+    a, b = np.array([0.013, 0.011, 0.016, 0.012, 0.014, 0.010]), np.array([0.012, 0.012, 0.013, 0.011, 0.015, 0.011])
+    detectable = paired_detectable_difference(a, b)
+    se = np.std(a - b, ddof=1) / math.sqrt(a.size)
+    t = stats.nct.rvs(a.size - 1, detectable / se, size=200_000, random_state=0)
+    assert np.mean(np.abs(t) > stats.t.ppf(0.975, a.size - 1)) == pytest.approx(0.8, abs=0.005)
+    assert paired_detectable_difference(a, np.append(b, 9.0)) == detectable  # the shorter side sets the pairs
+    assert paired_detectable_difference([1.0, 2.0], [0.0, 2.5]) > 0  # one degree of freedom
+    assert math.isnan(paired_detectable_difference([1.0], [1.0, 2.0]))
+
+
+def test_paired_seeds_needed_is_the_smallest_count_of_pairs_with_the_power() -> None:
+    from scipy import stats
+
+    def power(n: int, sd: float, difference: float) -> float:
+        critical = stats.t.ppf(0.975, n - 1)
+        return float(stats.nct.sf(critical, n - 1, difference / (sd / math.sqrt(n))))
+
+    for sd, difference in ((0.0032, 0.0025), (41.1, 42.3), (1.0, 3.0)):
+        n = paired_seeds_needed(sd, difference)
+        assert power(n, sd, difference) >= 0.8 > power(n - 1, sd, difference) - 1e-3
+    assert paired_seeds_needed(10.0, -20.0) == paired_seeds_needed(10.0, 20.0)
+    assert paired_seeds_needed(1.0, 1.0) < seeds_needed(math.sqrt(2), 1.0)  # half the variance of a difference
+
+
+def test_sd_interval_is_the_chi_square_interval() -> None:
+    from scipy import stats
+
+    values = np.array([1.0, 3.0, 2.0, 6.0, 4.0])
+    sd, low, high = sd_interval(values)
+    assert sd == pytest.approx(np.std(values, ddof=1))
+    assert low == pytest.approx(sd * math.sqrt(4 / stats.chi2.ppf(0.975, 4)))
+    assert high == pytest.approx(sd * math.sqrt(4 / stats.chi2.ppf(0.025, 4)))
+    assert all(math.isnan(x) for x in sd_interval([1.0]))
 
 
 def test_pooled_sd_interval_is_the_chi_square_interval() -> None:

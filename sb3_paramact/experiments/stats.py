@@ -128,6 +128,54 @@ def seeds_needed(sd: float, difference: float, level: float = 0.05, power: float
     return n
 
 
+def paired_detectable_difference(
+    new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray, level: float = 0.05, power: float = 0.8
+) -> float:
+    """The smallest mean difference a two-sided paired t test of these pairs detects with ``power`` at ``level``.
+
+    Seed ``i`` of ``new`` pairs with seed ``i`` of ``base`` (the shorter side sets the pairs). Exact for the t
+    statistic: the noncentrality at which the noncentral t with ``n - 1`` degrees of freedom reaches ``power``,
+    times the standard error of the mean difference (the differences' sd taken as the truth). NaN below two pairs.
+    """
+    n = min(len(new), len(base))
+    if n < 2:
+        return math.nan
+    differences = np.subtract(np.asarray(new, np.float64)[:n], np.asarray(base, np.float64)[:n])
+    se = float(differences.std(ddof=1)) / math.sqrt(n)
+    high = 50.0
+    while t_test_power(high, n - 1, level) < power:  # one degree of freedom needs a far larger noncentrality
+        high *= 2
+    noncentrality = brentq(lambda nc: t_test_power(nc, n - 1, level) - power, 0.0, high)
+    return float(noncentrality * se)
+
+
+def paired_seeds_needed(sd: float, difference: float, level: float = 0.05, power: float = 0.8) -> int:
+    """Pairs of seeds for a two-sided paired t test at ``level`` to detect ``difference`` with ``power``, exactly,
+    when the per-pair differences have sd ``sd``."""
+    if sd <= 0 or difference == 0 or math.isnan(sd):
+        return 2 if sd == 0 else 0
+    z = scipy_stats.norm.isf(level / 2) + scipy_stats.norm.ppf(power)
+    n = max(2, math.floor((z * sd / difference) ** 2))  # the normal approximation, never above the exact count
+    if n > 1_000_000:
+        return n
+    while t_test_power(abs(difference) / (sd / math.sqrt(n)), n - 1, level) < power:
+        n += 1
+    return n
+
+
+def sd_interval(values: Sequence[float] | np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """``(sd, low, high)``: the sample standard deviation with its chi-square interval (NaN below two values)."""
+    array = np.asarray(values, np.float64)
+    if array.size < 2:
+        return math.nan, math.nan, math.nan
+    sd, df, tail = float(array.std(ddof=1)), array.size - 1, (1 - confidence) / 2
+    return (
+        sd,
+        sd * math.sqrt(df / scipy_stats.chi2.ppf(1 - tail, df)),
+        sd * math.sqrt(df / scipy_stats.chi2.ppf(tail, df)),
+    )
+
+
 def pooled_sd_interval(
     new: Sequence[float] | np.ndarray, base: Sequence[float] | np.ndarray, confidence: float = 0.95
 ) -> tuple[float, float, float]:

@@ -10,7 +10,15 @@ import numpy as np
 
 from sb3_paramact.experiments.compare.claims import MEASURES, PAPER_CLAIMS_FILE, Claim, ClaimSet, paper_claims
 from sb3_paramact.experiments.sequential import NOT_DECIDED, Design, finished, looks_of, obrien_fleming_spending
-from sb3_paramact.experiments.stats import detectable_difference, holm, pooled_sd_interval, seeds_needed
+from sb3_paramact.experiments.stats import (
+    detectable_difference,
+    holm,
+    paired_detectable_difference,
+    paired_seeds_needed,
+    pooled_sd_interval,
+    sd_interval,
+    seeds_needed,
+)
 
 #: Claim fields only ``compare --plan`` reads: left out of the summary when unset, as before they existed.
 PLAN_ONLY = ("sd", "run_seconds")
@@ -65,10 +73,22 @@ def _claims(summaries: dict[str, dict[str, Any]], claims: ClaimSet) -> list[tupl
     return found
 
 
-def _paired_sd(new: list[float], base: list[float]) -> float:
-    """The sd of the per-seed differences of a paired claim (NaN below two pairs)."""
+def _paired_sd(new: list[float], base: list[float]) -> tuple[float, float, float]:
+    """The sd of the per-seed differences of a paired claim with its 95 % interval (NaN below two pairs)."""
     n = min(len(new), len(base))
-    return float(np.std(np.subtract(new[:n], base[:n]), ddof=1)) if n >= 2 else math.nan
+    return sd_interval(np.subtract(new[:n], base[:n]))
+
+
+def _power_figures(new: list[float], base: list[float], size: float, paired: bool) -> dict[str, Any]:
+    """What a fixed-size test of the claim's own kind says of these seeds: the difference it detects, the seeds per
+    variant (pairs, when paired) it needs for the claimed size over the interval of the sd it reads (the pooled sd;
+    when paired, the per-seed differences' sd, ``difference_sd``)."""
+    if paired:
+        sd, detectable, needed = _paired_sd(new, base), paired_detectable_difference(new, base), paired_seeds_needed
+    else:
+        sd, detectable, needed = pooled_sd_interval(new, base), detectable_difference(new, base), seeds_needed
+    figures: dict[str, Any] = {"detectable_difference": detectable} | ({"difference_sd": list(sd)} if paired else {})
+    return figures | {"seeds_needed": [needed(s, size) if not math.isnan(s) else math.nan for s in sd]}
 
 
 def seen_spent(claim: Claim, design: Design) -> float:
@@ -91,7 +111,8 @@ def judge(summaries: dict[str, dict[str, Any]], claims: ClaimSet | None = None) 
         design = claim.design(claims.family_level / len(found))
         looks = looks_of(design, claim.direction, claim.size, new, base)
         sd = pooled_sd_interval(new, base)
-        plan_sd = _paired_sd(new, base) if design.paired else sd[0]
+        power = _power_figures(new, base, claim.size, design.paired)
+        plan_sd = power["difference_sd"][0] if design.paired else sd[0]
         plan = design.plan(claim.size, plan_sd) if plan_sd > 0 else None
         summaries[env].setdefault("claims", {})[claim.pair] = {
             **{k: v for k, v in asdict(claim).items() if k not in PLAN_ONLY or v is not None},
@@ -102,14 +123,13 @@ def judge(summaries: dict[str, dict[str, Any]], claims: ClaimSet | None = None) 
             "looks": [asdict(look) for look in looks],
             "verdict": looks[-1].verdict if looks else NOT_DECIDED,
             "finished": finished(design, looks),
-            "detectable_difference": detectable_difference(new, base),
             "final_test": {
                 "n": looks[-1].n if looks else 0,
                 "p": design.final_p(new, base, len(looks)) if looks else math.nan,
             },
             "seen_spent": seen_spent(claim, design),
             "pooled_sd": list(sd),
-            "seeds_needed": [seeds_needed(s, claim.size) if not math.isnan(s) else math.nan for s in sd],
+            **power,
             "plan": plan,
             "plan_sd": plan_sd,
         }
@@ -222,7 +242,7 @@ def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
         else:
             interval, decision = "", "stopped before" if entry["finished"] else "not reached"
         lines.append(f"| {k + 1} | {n} | {bound:.3f} | {_confidence(nominal)} | {interval} | {decision} |")
-    sd, sd_low, sd_high = entry["pooled_sd"]
+    sd, sd_low, sd_high = entry["difference_sd"] if entry["paired"] else entry["pooled_sd"]
     needed, final = entry["seeds_needed"], entry["final_test"]
     lines += ["", _declared_line(entry)]
     test = "paired t" if entry["paired"] else "Welch"
@@ -231,15 +251,22 @@ def _claim_detail(env: str, title: str, entry: dict[str, Any]) -> list[str]:
             f"- The final test, allowing for all the looks (stage-wise p of the {test} test at {final['n']} seeds "
             f"per variant): p = {_p(final['p'])} against the claim's level {entry['level']:.4g}."
         )
-    lines += [
-        f"- These seeds detect (80 % power, a two-sided 5 % Welch test, exact: noncentral t) a difference of "
-        f"{_num(entry['detectable_difference'], digits).lstrip('+')} or more. Seed-to-seed sd (pooled) "
-        f"{sd:.{digits}f} [95 % CI {sd_low:.{digits}f}, {sd_high:.{digits}f}]: a fixed-size test "
-        f"would need {needed[0]} seeds per variant for the claimed size ({needed[1]} to {needed[2]} over the "
-        f"sd's interval)."
-        if not math.isnan(sd)
-        else "- Too few seeds for a spread.",
-    ]
+    detectable = _num(entry["detectable_difference"], digits).lstrip("+")
+    spread = f"{sd:.{digits}f} [95 % CI {sd_low:.{digits}f}, {sd_high:.{digits}f}]"
+    if math.isnan(sd):
+        lines.append("- Too few seeds for a spread.")
+    elif entry["paired"]:
+        lines.append(
+            f"- These pairs detect (80 % power, a two-sided 5 % paired t test, exact: noncentral t) a difference of "
+            f"{detectable} or more. The per-seed differences' sd {spread}: a fixed-size paired test would need "
+            f"{needed[0]} pairs for the claimed size ({needed[1]} to {needed[2]} over the sd's interval)."
+        )
+    else:
+        lines.append(
+            f"- These seeds detect (80 % power, a two-sided 5 % Welch test, exact: noncentral t) a difference of "
+            f"{detectable} or more. Seed-to-seed sd (pooled) {spread}: a fixed-size test would need {needed[0]} "
+            f"seeds per variant for the claimed size ({needed[1]} to {needed[2]} over the sd's interval)."
+        )
     plan = entry["plan"]
     at = f"the paired differences' sd {entry['plan_sd']:.{digits}f}" if entry["paired"] else "that sd"
     if plan:
