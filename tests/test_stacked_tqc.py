@@ -123,11 +123,17 @@ def test_the_quantile_loss_in_chunks_of_seeds_equals_it_in_one_piece() -> None:
         chunked = quantile_huber_loss(current, target, seeds_per_chunk=seeds_per_chunk)
         (chunked_grad,) = th.autograd.grad(chunked.sum(), current)
         assert th.equal(chunked, whole) and th.equal(chunked_grad, whole_grad)
-    for seed in range(7):
-        expected = contrib_quantile_huber_loss(current[seed], target[seed], sum_over_quantiles=False)
-        assert th.allclose(whole[seed], expected, rtol=0, atol=ATOL)
+    for seed in range(7):  # sb3-contrib's loss and its autograd gradient, seed by seed
+        expected = contrib_quantile_huber_loss(current[seed], target[seed] * 3, sum_over_quantiles=False)
+        (expected_grad,) = th.autograd.grad(expected, current)
+        ours = quantile_huber_loss(current, target * 3)
+        (ours_grad,) = th.autograd.grad(ours[seed], current)
+        assert th.allclose(ours[seed], expected, rtol=0, atol=ATOL)
+        assert th.allclose(ours_grad, expected_grad, rtol=0, atol=1e-9) and ours_grad[seed].abs().max() > 1e-4
     with pytest.raises(ValueError, match="seeds_per_chunk"):
         quantile_huber_loss(current, target, seeds_per_chunk=0)
+    with pytest.raises(ValueError, match="target must not require grad"):
+        quantile_huber_loss(current, target.requires_grad_())
 
 
 def test_the_default_chunk_keeps_each_pairwise_tensor_below_the_mmap_threshold(monkeypatch: Any) -> None:
