@@ -304,6 +304,22 @@ def test_the_report_s_command_leaves_out_how_the_grid_ran() -> None:
     assert grid_command(given) == "sb3-paramact compare --preset quick --out x"
 
 
+def test_a_record_s_command_names_folders_inside_the_working_directory_relative_to_it(tmp_path: Path) -> None:
+    from sb3_paramact.experiments.common.options import portable_argv
+
+    inside, outside = tmp_path / "repo", tmp_path / "elsewhere"
+    (inside / "results").mkdir(parents=True)
+    given = ["--out", str(inside / "results" / "x"), f"--conf-file={inside / 'tuned.yml'}", "--seeds", "3"]
+    assert portable_argv(given, inside) == ["--out", "results/x", "--conf-file=tuned.yml", "--seeds", "3"]
+    assert portable_argv(["--out", str(outside / "x"), "--out", "results/y"], inside) == [
+        "--out",
+        str(outside / "x"),
+        "--out",
+        "results/y",
+    ]
+    assert portable_argv([str(inside)], inside) == ["."]
+
+
 def test_the_header_counts_the_seeds_the_report_holds() -> None:
     from types import SimpleNamespace
 

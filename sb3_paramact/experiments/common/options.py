@@ -160,3 +160,27 @@ def check_out_dir(path: Path, option: str = "--out") -> Path:
     except OSError as error:
         raise ValueError(f"{option} {str(path)!r} cannot be created: {error.strerror or error}") from None
     return path
+
+
+def portable_argv(argv: Sequence[str], cwd: Path | None = None) -> list[str]:
+    """``argv`` as a record keeps it: each absolute path inside ``cwd`` (default: the working directory) made
+    relative to it, alone or as an ``--option=PATH`` value, so that a record does not name the machine's folders.
+
+    Paths outside ``cwd`` and everything else stay as given.
+    """
+    base = (cwd or Path.cwd()).resolve()
+
+    def portable(text: str) -> str:
+        path = Path(text)
+        if not path.is_absolute():
+            return text
+        try:
+            return path.resolve().relative_to(base).as_posix() or "."
+        except ValueError:
+            return text
+
+    kept = []
+    for token in argv:
+        name, equals, value = token.partition("=")
+        kept.append(f"{name}={portable(value)}" if equals and name.startswith("--") else portable(token))
+    return kept

@@ -21,6 +21,7 @@ from sb3_paramact.experiments.common.options import (
     add_shared_options,
     check_out_dir,
     parse_variants,
+    portable_argv,
     positive_int,
 )
 from sb3_paramact.experiments.common.presets import Preset
@@ -456,7 +457,7 @@ def _run(
     from sb3_paramact.experiments.compare.worker import CompareTask, execute_task, finished_line
 
     given = sys.argv[1:] if argv is None else argv
-    command = "sb3-paramact compare " + " ".join(given)
+    command = "sb3-paramact compare " + " ".join(portable_argv(given))
     invocation = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     store = open_store(out_dir)
     failed: dict[str, str] = {}
@@ -505,7 +506,7 @@ def _run(
         # A run trained in one round and reused in a later one counts once, as trained.
         again = [run_id for run_id in reused if run_id not in trained]
         counts = summary_counts(list(trained), again, list(failed)) + counts
-    header = _header(args, preset, grid_command(list(given)), specs, claims)
+    header = _header(args, preset, grid_command(portable_argv(given)), specs, claims)
     # Another process on the same folder may be writing its report: one set of files at a time.
     with holding(report_dir / ".report.lock"):
         check_not_fewer(report_dir, specs, args.allow_fewer)
