@@ -11,6 +11,7 @@ dumps, in SB3 2.x's order. ``StackedEngine(batched_actions=False)`` calls SB3's 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch as th
@@ -19,6 +20,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_paramact.stacked.batched import Sampler, explored, scaled_actions, store_transition
 from sb3_paramact.stacked.modules import StackedModule, actor_forward
 from sb3_paramact.stacked.streams import SeedStreams
 
@@ -34,11 +36,18 @@ def as_predicted(model: OffPolicyAlgorithm, action: np.ndarray) -> np.ndarray:
     return np.clip(action, space.low, space.high)  # type: ignore[no-any-return]
 
 
-def stacked_actions(models: Sequence[TD3], actor: StackedModule) -> np.ndarray:
-    """Every model's deterministic action for its last observation, as ``predict`` returns it: ``(N, 1, *shape)``."""
+def stacked_actions(models: Sequence[TD3], actor: StackedModule, together: bool = False) -> np.ndarray:
+    """Every model's deterministic action for its last observation, as ``predict`` returns it: ``(N, 1, *shape)``.
+
+    :param together: Unscale all seeds' actions in one call of the first model's policy (for models whose
+        scalings are elementwise and whose bounds are the same:
+        :func:`~sb3_paramact.stacked.batched.batched_collection`); False: one call per model
+    """
     obs = th.as_tensor(np.stack([m._last_obs for m in models]))  # type: ignore[misc]
     with th.no_grad():
         raw = actor_forward(actor.template, actor.params, obs).cpu().numpy()
+    if together:
+        return as_predicted(models[0], raw).reshape((len(models), 1, *raw.shape[2:]))
     return np.stack([as_predicted(model, action) for model, action in zip(models, raw, strict=True)])
 
 
@@ -58,22 +67,29 @@ class Rollout:
     :param log_interval: Episodes between two log dumps
     """
 
-    def __init__(self, model: OffPolicyAlgorithm, callback: BaseCallback, log_interval: int | None) -> None:
-        self.model, self.callback, self.log_interval = model, callback, log_interval
+    def __init__(
+        self, model: OffPolicyAlgorithm, callback: BaseCallback, log_interval: int | None, batched: bool = False
+    ) -> None:
+        self.model, self.callback, self.log_interval, self.batched = model, callback, log_interval, batched
         self.num_collected_steps = 0
         self.num_collected_episodes = 0
         self.continue_training = True
         callback.on_rollout_start()
 
-    def step(self, unscaled: np.ndarray | None) -> bool:
-        """One step of SB3's loop; ``unscaled`` is the actor's action (None in the warm-up). False: stop training."""
+    def act(self, unscaled: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's ``_sample_action`` with ``unscaled`` as the actor's action (None in the warm-up): (action, buffer
+        action)."""
+        model = self.model
+        if unscaled is None:
+            return model._sample_action(model.learning_starts, model.action_noise, model.n_envs)
+        return _policy_action(model, unscaled)
+
+    def step(self, actions: np.ndarray, buffer_actions: np.ndarray) -> bool:
+        """One step of SB3's loop after ``_sample_action`` gave ``actions`` and ``buffer_actions``. False: stop
+        training. A batched rollout stores with :func:`~sb3_paramact.stacked.batched.store_transition`."""
         model = self.model
         env, callback, replay_buffer, action_noise = model.env, self.callback, model.replay_buffer, model.action_noise
         assert env is not None and replay_buffer is not None
-        if unscaled is None:
-            actions, buffer_actions = model._sample_action(model.learning_starts, action_noise, env.num_envs)
-        else:
-            actions, buffer_actions = _policy_action(model, unscaled)
         new_obs, rewards, dones, infos = env.step(actions)
         model.num_timesteps += env.num_envs
         self.num_collected_steps += 1
@@ -102,7 +118,10 @@ class Rollout:
             self.continue_training = False
             return False
         model._update_info_buffer(infos, dones)
-        model._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+        if self.batched:
+            store_transition(model, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+        else:
+            model._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
         model._on_step()
         for done in dones:
@@ -125,6 +144,19 @@ class Rollout:
 StepActions = Callable[[], Callable[[int], np.ndarray]]
 
 
+@dataclass(frozen=True)
+class BatchedSteps:
+    """What batched collection (:mod:`~sb3_paramact.stacked.batched`) needs of a group of deterministic actors.
+
+    :param predicted: Every model's action as ``predict`` returns it, ``(N, 1, *shape)``, from one stacked pass
+    :param samplers: Each model's warm-up draw from its action space
+        (:func:`~sb3_paramact.stacked.batched.warmup_sampler`)
+    """
+
+    predicted: Callable[[], np.ndarray]
+    samplers: Sequence[Sampler]
+
+
 def collect(
     models: Sequence[OffPolicyAlgorithm],
     seeds: Sequence[int],
@@ -132,6 +164,7 @@ def collect(
     callbacks: Sequence[BaseCallback],
     step_actions: StepActions,
     log_interval: int | None,
+    batched: BatchedSteps | None = None,
 ) -> set[int]:
     """One ``collect_rollouts`` (``train_freq`` steps) of every model; returns the seeds whose callback stopped.
 
@@ -141,6 +174,9 @@ def collect(
     :param callbacks: Their callbacks
     :param step_actions: The actions of exactly these models (their group's ``step_actions``)
     :param log_interval: Episodes between two log dumps
+    :param batched: Where given (models that :func:`~sb3_paramact.stacked.batched.batched_collection` accepts, with
+        deterministic actors), the actions are scaled in one operation for all seeds, the warm-up draws and the
+        stores skip SB3's per-call overhead; the same numbers. None: SB3's per-model code after the stacked pass
     """
     steps = models[0].train_freq.frequency  # type: ignore[union-attr]
     rollouts: list[Rollout | None] = [None] * len(models)
@@ -149,14 +185,25 @@ def collect(
     for t in range(steps):
         # as in ``_sample_action``: past the warm-up, the action comes from the actor
         acting = [i not in stopped and m.num_timesteps >= m.learning_starts for m, i in zip(models, seeds, strict=True)]
-        actions = step_actions() if any(acting) else None
+        if batched is not None:
+            scaled = scaled_actions(models[0], batched.predicted()) if any(acting) else None
+        else:
+            actions = step_actions() if any(acting) else None
         for j, (model, i, callback) in enumerate(zip(models, seeds, callbacks, strict=True)):
             if i in stopped:
                 continue
             with streams.active(i):
-                rollout = rollouts[j] = Rollout(model, callback, log_interval) if t == 0 else rollouts[j]
+                if t == 0:
+                    rollouts[j] = Rollout(model, callback, log_interval, batched is not None)
+                rollout = rollouts[j]
                 assert rollout is not None
-                if not rollout.step(actions(j) if actions is not None and acting[j] else None):
+                if batched is None:
+                    chosen = rollout.act(actions(j) if actions is not None and acting[j] else None)
+                elif scaled is not None and acting[j]:
+                    chosen = explored(model, scaled[j])
+                else:  # the warm-up's uniform draw, after the rollout started as in SB3
+                    chosen = explored(model, model.policy.scale_action(batched.samplers[j]()[np.newaxis]))
+                if not rollout.step(*chosen):
                     stopped.add(i)
                 elif t == steps - 1:
                     rollout.end()

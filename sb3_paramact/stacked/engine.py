@@ -22,7 +22,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_paramact.stacked.allocator import keep_freed_memory
-from sb3_paramact.stacked.collect import collect
+from sb3_paramact.stacked.batched import Sampler, batched_collection, warmup_sampler
+from sb3_paramact.stacked.collect import BatchedSteps, collect
 from sb3_paramact.stacked.groups import check_models, make_group
 from sb3_paramact.stacked.streams import SeedStreams
 from sb3_paramact.stacked.update import StackedGroup
@@ -41,6 +42,10 @@ class StackedEngine:
     :param streams: Their random streams, ``streams`` index ``i`` for ``models[i]``
     :param batched_actions: Act for all seeds with one pass of the stacked actor
         (:mod:`~sb3_paramact.stacked.collect`); False runs SB3's own ``collect_rollouts`` per model
+    :param batched_collection: With ``batched_actions``, and for TD3/DDPG models that
+        :func:`~sb3_paramact.stacked.batched.batched_collection` accepts: scale all seeds' actions in one operation,
+        draw the warm-up and store the transitions without SB3's per-call overhead (the same numbers). False, or
+        other models: SB3's per-model code after the stacked pass
     :param tune_allocator: Let the process keep the memory it frees (glibc's malloc thresholds, process-wide:
         :func:`~sb3_paramact.stacked.allocator.keep_freed_memory`) when :meth:`learn` starts; the same numbers,
         fewer page faults. False leaves the C library's allocator as it is
@@ -52,6 +57,7 @@ class StackedEngine:
         streams: SeedStreams,
         batched_actions: bool = True,
         tune_allocator: bool = True,
+        batched_collection: bool = True,
     ) -> None:
         check_models(models)
         if len(streams) != len(models):
@@ -60,6 +66,9 @@ class StackedEngine:
         self.streams = streams
         self.batched_actions = batched_actions
         self.tune_allocator = tune_allocator
+        self.batched_collection = batched_collection
+        self._batched_for: StackedGroup | None = None
+        self._batched_steps: BatchedSteps | None = None
 
     @classmethod
     def build(
@@ -68,6 +77,7 @@ class StackedEngine:
         seeds: Sequence[int],
         batched_actions: bool = True,
         tune_allocator: bool = True,
+        batched_collection: bool = True,
     ) -> StackedEngine:
         """Build ``make_model(seed)`` for each seed, keeping each one's random streams as its build left them.
 
@@ -75,6 +85,7 @@ class StackedEngine:
         :param seeds: The seeds, distinct
         :param batched_actions: As in the constructor
         :param tune_allocator: As in the constructor
+        :param batched_collection: As in the constructor
         :raises ValueError: if ``seeds`` is empty or repeats a seed, or if the models' settings differ (naming the
             setting and the seeds)
         """
@@ -88,7 +99,7 @@ class StackedEngine:
                 models.append(make_model(seed))
                 streams.capture()
         check_models(models, [f"seed {seed}" for seed in seeds])
-        return cls(models, streams, batched_actions, tune_allocator)
+        return cls(models, streams, batched_actions, tune_allocator, batched_collection)
 
     def learn(
         self,
@@ -141,6 +152,7 @@ class StackedEngine:
             lists.append(callback)
         active = list(range(n))
         group = make_group(self.models, self.streams)
+        samplers = [warmup_sampler(model.action_space) for model in self.models] if self.batched_collection else []
         try:
             while True:
                 done = {i for i in active if self.models[i].num_timesteps >= totals[i]}
@@ -151,8 +163,15 @@ class StackedEngine:
                     group = self._restack(group, active)
                 models = [self.models[i] for i in active]
                 if self.batched_actions:
+                    batched = self._batched(group, active, samplers)
                     stopped = collect(
-                        models, active, self.streams, [lists[i] for i in active], group.step_actions, log_interval
+                        models,
+                        active,
+                        self.streams,
+                        [lists[i] for i in active],
+                        group.step_actions,
+                        log_interval,
+                        batched,
                     )
                 else:
                     stopped = self._collect(active, lists, log_interval)
@@ -169,6 +188,20 @@ class StackedEngine:
         for i, callback in enumerate(lists):
             with self.streams.active(i):
                 callback.on_training_end()
+
+    def _batched(self, group: StackedGroup, active: list[int], samplers: list[Sampler]) -> BatchedSteps | None:
+        """What batched collection needs of ``group`` (the ``active`` seeds), or None where it does not apply."""
+        if not (self.batched_collection and group.deterministic_actions):
+            return None
+        if self._batched_for is not group:  # checked once per group: the models' settings do not change
+            models = [self.models[i] for i in active]
+            self._batched_steps = (
+                BatchedSteps(group.predicted_actions, [samplers[i] for i in active])
+                if batched_collection(models)
+                else None
+            )
+            self._batched_for = group
+        return self._batched_steps
 
     def _restack(self, group: StackedGroup, active: list[int]) -> StackedGroup:
         """The group of the ``active`` seeds, from the models as ``group`` leaves them."""

@@ -179,6 +179,8 @@ class StackedGroup:
 
     #: The algorithm whose ``train`` the group runs (and its subclasses).
     algorithm: ClassVar[type[OffPolicyAlgorithm]]
+    #: Whether its actions draw nothing (TD3's, DDPG's): :meth:`predicted_actions` gives them all at once.
+    deterministic_actions: ClassVar[bool] = False
 
     def __init__(self, models: Sequence[Any], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
         for i, model in enumerate(models):
@@ -261,6 +263,12 @@ class StackedGroup:
         gives model ``j``'s action as ``predict`` returns it, ``(1, *shape)``, called in seed ``j``'s streams."""
         raise NotImplementedError
 
+    def predicted_actions(self) -> np.ndarray:
+        """Every model's deterministic action as ``predict`` returns it, ``(N, 1, *shape)``, unscaled in one call
+        (for models that :func:`~sb3_paramact.stacked.batched.batched_collection` accepts). Only where
+        :attr:`deterministic_actions`."""
+        raise NotImplementedError
+
     def probe(self, obs: th.Tensor) -> None:
         """One stacked pass of the actor and the critic on ``obs`` ``(N, B, *obs_shape)`` (raises what cannot run)."""
         raise NotImplementedError
@@ -276,6 +284,7 @@ class StackedTD3(StackedGroup):
     """
 
     algorithm = TD3
+    deterministic_actions = True
 
     def __init__(self, models: Sequence[TD3], streams: SeedStreams, seeds: Sequence[int] | None = None) -> None:
         super().__init__(models, streams, seeds)
@@ -289,6 +298,9 @@ class StackedTD3(StackedGroup):
 
     def step_actions(self) -> Callable[[int], np.ndarray]:
         return stacked_actions(self.models, self.actor).__getitem__  # type: ignore[no-any-return]
+
+    def predicted_actions(self) -> np.ndarray:
+        return stacked_actions(self.models, self.actor, together=True)
 
     def probe(self, obs: th.Tensor) -> None:
         with th.no_grad():
