@@ -14,6 +14,7 @@ second any engine could reach here, and "of limit" is how far the engine's updat
     python benchmarks/stacked_seeds.py                                   # [64, 64] and [400, 300], N = 1, 8, 16, 32
     python benchmarks/stacked_seeds.py --nets 64,64 --seeds 1 16 --steps 600 --repeats 3
     python benchmarks/stacked_seeds.py --algo sac --nets 64,64 zoo       # zoo: the algorithm's rl-zoo3 size
+    python benchmarks/stacked_seeds.py --nets 64,64 --collection both    # batched and per-model collection
 """
 
 from __future__ import annotations
@@ -151,10 +152,13 @@ def _sb3_rate(make: Callable[[int], OffPolicyAlgorithm], steps: int) -> tuple[fl
 
 
 def _engine_rate(
-    make: Callable[[int], OffPolicyAlgorithm], steps: int, n: int, tune: bool
+    make: Callable[[int], OffPolicyAlgorithm], steps: int, n: int, tune: bool, batched: bool = True
 ) -> tuple[float, float, float, float]:
-    """The engine's seed-steps per second, its share of time in the update, faults per step, update seconds."""
-    engine = StackedEngine.build(make, range(n), tune_allocator=tune)
+    """The engine's seed-steps per second, its share of time in the update, faults per step, update seconds.
+
+    :param batched: The engine's ``batched_collection`` (False: SB3's per-model code after the stacked pass)
+    """
+    engine = StackedEngine.build(make, range(n), tune_allocator=tune, batched_collection=batched)
     with _UpdateClock(group_class(engine.models[0])) as clock:
         faults, start = _faults(), time.perf_counter()
         engine.learn(steps)
@@ -197,7 +201,30 @@ def _parser() -> argparse.ArgumentParser:
         help="tuned: glibc's malloc keeps freed memory (the engine's default), set before the first run, so that SB3 "
         "runs with it too; default: the C library's own settings for both (the engine with tune_allocator=False)",
     )
+    parser.add_argument(
+        "--collection",
+        choices=["batched", "per-model", "both"],
+        default="batched",
+        help="the engine's collection: batched (its default, batched_collection=True), per-model (SB3's per-model "
+        "code after the stacked pass, batched_collection=False), or both, one after the other in each repeat",
+    )
     return parser
+
+
+#: The engine's ``batched_collection`` for each ``--collection``.
+COLLECTIONS: dict[str, tuple[bool, ...]] = {"batched": (True,), "per-model": (False,), "both": (True, False)}
+
+
+def _row(text: str, n: int, label: str, base: float, runs: list[tuple[float, float, float, float]]) -> float:
+    """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults) and SB3's median
+    rate ``base``; returns the engine's median rate."""
+    ours = statistics.median(run[0] for run in runs)
+    print(
+        f"{text:>9} {n:>3} {label:>10} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
+        f"{statistics.median(run[1] for run in runs):>9.0%} {statistics.median(run[2] for run in runs):>8.0%} "
+        f"{statistics.median(run[3] for run in runs):>13.1f}"
+    )
+    return ours
 
 
 def main() -> None:
@@ -224,33 +251,31 @@ def main() -> None:
     print("each seed's own steps per second; ratio: the engine's seed-steps per second over SB3's steps per second.")
     print("of limit: the engine's seed-updates per second inside the update over the arithmetic limit (see --help).")
     print("faults: minor page faults per step (SB3: per step of its seed; engine: per step of all N seeds together).")
+    collections = COLLECTIONS[args.collection]
     for text, label, net in _nets(args):
         make = _factory(args, net)
         flops = update_flops(make, args.warmup)
         limit = rate / flops
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
-            f"{'net':>9} {'N':>3} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} {'ratio':>6} "
-            f"{'in update':>10} {'of limit':>9} {'SB3 faults':>10} {'engine faults':>13}"
+            f"{'net':>9} {'N':>3} {'collection':>10} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} "
+            f"{'ratio':>6} {'in update':>10} {'of limit':>9} {'engine faults':>13}"
         )
         for n in args.seeds:
-            sb3, engine, share, of_limit, sb3_faults, engine_faults = [], [], [], [], [], []
-            for _ in range(args.repeats):  # side by side: SB3 then the engine, in each repeat
+            sb3, sb3_faults = [], []
+            runs: dict[bool, list[tuple[float, float, float, float]]] = {flag: [] for flag in collections}
+            for _ in range(args.repeats):  # side by side: SB3 then the engine (each collection), in each repeat
                 steps_per_second, faults = _sb3_rate(make, args.steps)
                 sb3.append(steps_per_second)
                 sb3_faults.append(faults)
-                steps_per_second, in_update, faults, update_seconds = _engine_rate(make, args.steps, n, tune)
-                engine.append(steps_per_second)
-                share.append(in_update)
-                of_limit.append(n * (args.steps - args.warmup) / update_seconds / limit)
-                engine_faults.append(faults)
-            base, ours = statistics.median(sb3), statistics.median(engine)
-            print(
-                f"{text:>9} "
-                f"{n:>3} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
-                f"{statistics.median(share):>9.0%} {statistics.median(of_limit):>8.0%} "
-                f"{statistics.median(sb3_faults):>10.1f} {statistics.median(engine_faults):>13.1f}"
-            )
+                for flag in collections:
+                    engine_rate, in_update, faults, update_seconds = _engine_rate(make, args.steps, n, tune, flag)
+                    of_limit = n * (args.steps - args.warmup) / update_seconds / limit
+                    runs[flag].append((engine_rate, in_update, of_limit, faults))
+            base = statistics.median(sb3)
+            rates = {flag: _row(text, n, "batched" if flag else "per-model", base, runs[flag]) for flag in collections}
+            gain = f"; batched over per-model: {rates[True] / rates[False]:.2f}x" if len(rates) == 2 else ""
+            print(f"{'':>14}SB3 faults per step: {statistics.median(sb3_faults):.1f}{gain}")
 
 
 if __name__ == "__main__":
