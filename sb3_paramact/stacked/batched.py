@@ -34,8 +34,19 @@ Sampler = Callable[[], np.ndarray]
 
 def _box_draw(space: spaces.Box) -> np.ndarray:
     """One draw of a bounded float ``Box`` from its own generator: the one ``uniform`` call ``Box.sample`` makes."""
-    low, high = space.low.reshape(-1), space.high.reshape(-1)
-    return space.np_random.uniform(low=low, high=high, size=low.shape).reshape(space.shape).astype(space.dtype)
+    return _box_drawer(space)()
+
+
+def _box_drawer(space: spaces.Box) -> Sampler:
+    """:func:`_box_draw` of ``space`` with its flattened bounds, shape and dtype looked up once (the generator
+    each time: ``space.seed`` replaces it)."""
+    low, high, shape, dtype = space.low.reshape(-1), space.high.reshape(-1), space.shape, space.dtype
+    size = low.shape
+
+    def draw() -> np.ndarray:
+        return space.np_random.uniform(low=low, high=high, size=size).reshape(shape).astype(dtype)
+
+    return draw
 
 
 def _same_draws(space: spaces.Box) -> bool:
@@ -61,7 +72,7 @@ def warmup_sampler(space: spaces.Space[Any]) -> Sampler:
         and space.is_bounded("both")
         and _same_draws(space)
     ):
-        return lambda: _box_draw(space)
+        return _box_drawer(space)
     return space.sample  # type: ignore[no-any-return]
 
 
@@ -115,7 +126,7 @@ def explored(model: OffPolicyAlgorithm, scaled: np.ndarray) -> tuple[np.ndarray,
     """The rest of ``_sample_action`` for one seed's scaled action ``(1, *shape)``: its exploration noise (drawn
     here, in the seed's streams), clipped to [-1, 1], and unscaled; returns (action, buffer action) as SB3 does."""
     if model.action_noise is not None:
-        scaled = np.clip(scaled + model.action_noise(), -1, 1)
+        scaled = (scaled + model.action_noise()).clip(-1, 1)  # np.clip's ufunc, without its wrapper
     return model.policy.unscale_action(scaled), scaled
 
 
