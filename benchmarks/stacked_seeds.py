@@ -51,7 +51,16 @@ ALGOS: dict[str, tuple[str, str]] = {
     "tqc": ("sb3_contrib", "TQC"),
     "crossq": ("sb3_contrib", "CrossQ"),
 }
-NOISED = ("ddpg", "td3")  # the algorithms that explore with action noise (Gaussian, std 0.25, as the paper)
+NOISED = ("ddpg", "td3")
+#: The clock of the rates: ``--clock wall`` (``time.perf_counter``) or ``cpu`` (this process's CPU time, which a
+#: machine shared with other jobs disturbs less).
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+_clock: list[Callable[[], float]] = [time.perf_counter]
+
+
+def _now() -> float:
+    """The time on the clock that ``--clock`` chose."""
+    return _clock[0]()  # the algorithms that explore with action noise (Gaussian, std 0.25, as the paper)
 
 
 def _zoo_net(algo: str, env: str) -> Any:
@@ -90,9 +99,9 @@ class _UpdateClock:
         clock, original = self, self._original
 
         def timed(group: StackedGroup, *args: Any, **kwargs: Any) -> None:
-            start = time.perf_counter()
+            start = _now()
             original(group, *args, **kwargs)
-            clock.seconds += time.perf_counter() - start
+            clock.seconds += _now() - start
 
         self._group.train = timed  # type: ignore[method-assign,assignment]
         return self
@@ -146,9 +155,9 @@ def _faults() -> int:
 
 def _sb3_rate(make: Callable[[int], OffPolicyAlgorithm], steps: int) -> tuple[float, float]:
     model = make(0)
-    faults, start = _faults(), time.perf_counter()
+    faults, start = _faults(), _now()
     model.learn(steps)
-    return steps / (time.perf_counter() - start), (_faults() - faults) / steps
+    return steps / (_now() - start), (_faults() - faults) / steps
 
 
 def _engine_rate(
@@ -160,9 +169,9 @@ def _engine_rate(
     """
     engine = StackedEngine.build(make, range(n), tune_allocator=tune, batched_collection=batched)
     with _UpdateClock(group_class(engine.models[0])) as clock:
-        faults, start = _faults(), time.perf_counter()
+        faults, start = _faults(), _now()
         engine.learn(steps)
-        seconds = time.perf_counter() - start
+        seconds = _now() - start
     return steps * n / seconds, clock.seconds / seconds, (_faults() - faults) / steps, clock.seconds
 
 
@@ -208,6 +217,12 @@ def _parser() -> argparse.ArgumentParser:
         help="the engine's collection: batched (its default, batched_collection=True), per-model (SB3's per-model "
         "code after the stacked pass, batched_collection=False), or both, one after the other in each repeat",
     )
+    parser.add_argument(
+        "--clock",
+        choices=sorted(CLOCKS),
+        default="wall",
+        help="wall: elapsed seconds; cpu: this process's CPU seconds (steadier where other jobs share the cores)",
+    )
     return parser
 
 
@@ -217,12 +232,14 @@ COLLECTIONS: dict[str, tuple[bool, ...]] = {"batched": (True,), "per-model": (Fa
 
 def _row(text: str, n: int, label: str, base: float, runs: list[tuple[float, float, float, float]]) -> float:
     """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults) and SB3's median
-    rate ``base``; returns the engine's median rate."""
+    rate ``base``; returns the engine's median rate. "outside ms": milliseconds per seed-step outside the update
+    (collection, mostly), the median over the runs."""
     ours = statistics.median(run[0] for run in runs)
+    outside = statistics.median((1 - run[1]) / run[0] * 1e3 for run in runs)
     print(
         f"{text:>9} {n:>3} {label:>10} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
-        f"{statistics.median(run[1] for run in runs):>9.0%} {statistics.median(run[2] for run in runs):>8.0%} "
-        f"{statistics.median(run[3] for run in runs):>13.1f}"
+        f"{statistics.median(run[1] for run in runs):>9.0%} {outside:>11.3f} "
+        f"{statistics.median(run[2] for run in runs):>8.0%} {statistics.median(run[3] for run in runs):>13.1f}"
     )
     return ours
 
@@ -236,6 +253,7 @@ def main() -> None:
     if bad:
         parser.error(f"--nets takes sizes such as 64,64 or zoo; got {bad}")
     th.set_num_threads(1)
+    _clock[0] = CLOCKS[args.clock]
     tune = args.allocator == "tuned"
     if tune and not keep_freed_memory():
         print("the C library is not glibc: --allocator tuned changes nothing here")
@@ -245,10 +263,11 @@ def main() -> None:
     )
     print(
         f"{args.env}, batch 256, {args.steps} steps per seed of which {args.warmup} warm-up, median of {args.repeats}; "
-        f"allocator: {args.allocator}; one 1024x1024 mm: {rate / 1e9:.1f} GFLOP/s"
+        f"allocator: {args.allocator}; clock: {args.clock}; one 1024x1024 mm: {rate / 1e9:.1f} GFLOP/s"
     )
     print("SB3: one seed's steps per second. Engine: seed-steps per second (N seeds x steps / seconds), and")
     print("each seed's own steps per second; ratio: the engine's seed-steps per second over SB3's steps per second.")
+    print("outside ms: the engine's milliseconds per seed-step outside the update (collection, mostly).")
     print("of limit: the engine's seed-updates per second inside the update over the arithmetic limit (see --help).")
     print("faults: minor page faults per step (SB3: per step of its seed; engine: per step of all N seeds together).")
     collections = COLLECTIONS[args.collection]
@@ -259,7 +278,7 @@ def main() -> None:
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
             f"{'net':>9} {'N':>3} {'collection':>10} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} "
-            f"{'ratio':>6} {'in update':>10} {'of limit':>9} {'engine faults':>13}"
+            f"{'ratio':>6} {'in update':>10} {'outside ms':>11} {'of limit':>9} {'engine faults':>13}"
         )
         for n in args.seeds:
             sb3, sb3_faults = [], []

@@ -87,6 +87,7 @@ def test_batched_collection_trains_the_same_numbers_bit_for_bit(algo: str, polic
     seen_fast, seen_slow = [_Locals() for _ in seeds], [_Locals() for _ in seeds]
     fast.learn(steps, callbacks=seen_fast)
     slow.learn(steps, callbacks=seen_slow)
+    assert fast._batched_steps is not None and slow._batched_steps is None  # the fast path ran, and only there
     for a, b, locals_a, locals_b in zip(fast.models, slow.models, seen_fast, seen_slow, strict=True):
         assert a.num_timesteps >= steps and a.replay_buffer.pos == a.num_timesteps  # whole rollouts of train_freq
         _assert_same_training(a, b)
@@ -104,6 +105,7 @@ def test_terminations_and_a_stateful_noise_are_stored_as_sb3_stores_them(optimiz
     fast, slow = (StackedEngine.build(make, [4, 5], batched_collection=flag) for flag in (True, False))
     fast.learn(400)
     slow.learn(400)
+    assert fast._batched_steps is not None
     for a, b in zip(fast.models, slow.models, strict=True):
         assert a._episode_num > 0 and a.replay_buffer.full
         _assert_same_training(a, b)
@@ -146,3 +148,11 @@ def test_what_batched_collection_does_not_write_for_falls_back_to_sb3s_code() ->
     other_bounds = TD3("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=50), seed=1)
     other_bounds.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
     assert not batched_collection([models[0], other_bounds])
+
+
+def test_sac_keeps_sb3s_per_model_collection() -> None:
+    from stable_baselines3 import SAC
+
+    engine = StackedEngine.build(lambda s: SAC("MlpPolicy", "Pendulum-v1", seed=s, learning_starts=20), [0, 1])
+    engine.learn(30)
+    assert engine._batched_steps is None and all(m.num_timesteps == 30 for m in engine.models)
