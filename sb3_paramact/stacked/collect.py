@@ -6,6 +6,8 @@ then drawn from its own stream as ``predict`` draws it), and everything after th
 code per model: action scaling, exploration noise, ``env.step``, the callbacks (with the locals
 that SB3's loop gives them), the info buffer, ``_store_transition``, progress, episode counting and the log
 dumps, in SB3 2.x's order. ``StackedEngine(batched_actions=False)`` calls SB3's ``collect_rollouts`` instead.
+With :class:`BatchedSteps` (TD3/DDPG, :mod:`~sb3_paramact.stacked.batched`), the scaling, the warm-up draw and the
+store skip SB3's per-call overhead and give the same numbers; the noise, ``env.step`` and the callbacks stay per seed.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ class Rollout:
     :param model: The model
     :param callback: Its callback (as ``_setup_learn`` made it)
     :param log_interval: Episodes between two log dumps
+    :param batched: Store with :func:`~sb3_paramact.stacked.batched.store_transition` (a model that
+        :func:`~sb3_paramact.stacked.batched.batched_collection` accepts) instead of ``_store_transition``
     """
 
     def __init__(
