@@ -27,6 +27,7 @@ from sb3_paramact.experiments.compare.claims import (
 from sb3_paramact.experiments.compare.command import main
 from sb3_paramact.experiments.compare.grid import build_grid
 from sb3_paramact.experiments.compare.plan import simulated_plan
+from sb3_paramact.experiments.compare.report import rounded
 from sb3_paramact.experiments.compare.verdicts import judge, verdicts_section
 from sb3_paramact.experiments.sequential import simulate_verdicts
 from tests.blocking import run_command_without
@@ -163,14 +164,15 @@ def test_the_shipped_claims_judge_the_committed_grids_as_before(grid: str) -> No
                 stats.pop("holm_p", None)
     judge(summaries)
     assert any(summary.get("claims") for summary in summaries.values())
-    assert _same_up_to_rounding(summaries, committed)
+    assert _same_up_to_rounding(rounded(summaries), committed)
 
 
 def _same_up_to_rounding(ours: object, theirs: object, where: str = "summary") -> bool:
-    """Whether two JSON trees are equal, floats within 1e-12 relative (the boundaries' numerical integration
-    rounds in the last digits as the machine and library builds change); raises naming the first difference."""
+    """Whether two JSON trees are equal, floats within 1e-9 relative: summary.json keeps 12 significant digits, and
+    a difference of two means re-judged from its rounded per-seed scores loses a few more by cancellation. Raises
+    naming the first difference."""
     if isinstance(ours, float) and isinstance(theirs, float):
-        if not math.isclose(ours, theirs, rel_tol=1e-12, abs_tol=1e-15):
+        if not math.isclose(ours, theirs, rel_tol=1e-9, abs_tol=1e-13):
             raise AssertionError(f"{where}: {ours!r} != {theirs!r}")
     elif isinstance(ours, dict) and isinstance(theirs, dict):
         if sorted(ours) != sorted(theirs):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import signal
 import subprocess
@@ -318,6 +319,19 @@ def test_a_record_s_command_names_folders_inside_the_working_directory_relative_
         "results/y",
     ]
     assert portable_argv([str(inside)], inside) == ["."]
+
+
+def test_summary_floats_keep_twelve_digits_so_another_cpu_s_last_digits_write_the_same_file() -> None:
+    from sb3_paramact.experiments.compare.report import rounded
+
+    # LunarLander's 8th-look boundary and plan as two machines computed them (paper-lite, 2026-12-24 and -25).
+    noisy = {"bounds": [2.3547857323001558, 2.3547857323001553], "plan": {"p": 0.012500262471510794}, "n": 3}
+    out = rounded({**noisy, "q": (0.012500262471510785,), "nan": math.nan, "name": "x"})
+    assert out["bounds"] == [2.35478573230, 2.35478573230] and out["plan"]["p"] == out["q"][0] == 0.0125002624715
+    assert out["n"] == 3 and math.isnan(out["nan"]) and out["name"] == "x"
+    for summary in sorted(Path(__file__).resolve().parents[1].glob("results/**/summary.json")):
+        committed = json.loads(summary.read_text())
+        assert json.dumps(rounded(committed), sort_keys=True) == json.dumps(committed, sort_keys=True), summary
 
 
 def test_the_header_counts_the_seeds_the_report_holds() -> None:

@@ -245,7 +245,7 @@ def test_rliable_reads_the_scores_of_a_rebuilt_report_interval_for_interval(
             assert index["seeds"][variant] == sorted(reported["seeds"])
             point, low, high, _ = reported["iqm"]  # the report's bootstrap: enumerated exactly for 5 seeds
             tolerance = iqm_interval(array[:, column], reps=RLIABLE_REPS).error + 1e-9 * abs(point)
-            assert points[variant][0] == pytest.approx(point, rel=1e-12)
+            assert points[variant][0] == pytest.approx(point, rel=1e-11)  # summary.json keeps 12 digits
             assert abs(intervals[variant][0, 0] - low) <= tolerance, (variant, intervals[variant], low, tolerance)
             assert abs(intervals[variant][1, 0] - high) <= tolerance, (variant, intervals[variant], high, tolerance)
 

@@ -378,6 +378,24 @@ def _named(record: dict[str, Any], spec: RunSpec) -> dict[str, Any]:
     return {**record, "config": {**record["config"], "variant": spec.name}}
 
 
+#: Significant digits of the floats in ``summary.json``. The sequential boundaries come from a numerical
+#: integration solved to 1e-10; another CPU or library build moves their last digits, and with them the intervals
+#: and the plan. Twelve digits keep every figure and make a rebuild elsewhere write the same file.
+SUMMARY_DIGITS = 12
+
+
+def rounded(value: Any, digits: int = SUMMARY_DIGITS) -> Any:
+    """``value`` with every finite float in it (through dicts, lists and tuples) rounded to ``digits`` significant
+    digits; NaN, infinities and everything else as they are."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}") if math.isfinite(value) else value
+    if isinstance(value, dict):
+        return {key: rounded(item, digits) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [rounded(item, digits) for item in value]
+    return value
+
+
 def write_report(
     out_dir: Path,
     specs: Sequence[RunSpec],
@@ -418,7 +436,7 @@ def write_report(
     pairs = list(dict.fromkeys([*COMPARISONS, *((claim.new, claim.baseline) for claim in claims.claims)]))
     summaries = {env: summarise_env(by_variant, reps, pairs) for env, by_variant in grouped.items()}
     judge(summaries, claims)
-    atomic_write_text(report_dir / "summary.json", json.dumps(summaries, indent=1, sort_keys=True))
+    atomic_write_text(report_dir / "summary.json", json.dumps(rounded(summaries), indent=1, sort_keys=True))
     write_scores(report_dir, summaries)
 
     written = set()
