@@ -51,6 +51,7 @@ PRIVATE_NAMES: dict[str, tuple[str, str]] = {
     "_update_current_progress_remaining": (_BASE, "the stacked collection's schedules"),
     "_update_info_buffer": (_BASE, "the stacked collection's episode statistics"),
     "_last_obs": (_BASE, "the stacked collection's observations"),
+    "_last_original_obs": (_BASE, "the stacked collection's unnormalised observations, written as SB3 writes them"),
     "_episode_num": (_BASE, "the stacked collection's episode count"),
     "_sample_action": (_OFF_POLICY, "the stacked collection's exploration"),
     "_store_transition": (_OFF_POLICY, "the stacked collection's replay writes"),
