@@ -19,6 +19,7 @@ from stable_baselines3.common.monitor import load_results
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensorboard.plugins.hparams import plugin_data_pb2
 
+from sb3_paramact.experiments.adapt.adapt_config import CONTROL_ARMS, FINE_TUNING_ARMS
 from sb3_paramact.experiments.common.records import SCHEMA, open_compare_store, sha256
 from sb3_paramact.experiments.compare.command import main
 from sb3_paramact.experiments.compare.field_outputs import EVALUATIONS_FILE, HPARAM_METRICS, MONITOR_FILE
@@ -200,6 +201,11 @@ def test_every_committed_record_follows_the_published_schema() -> None:
     assert len(COMMITTED) >= 300 and kinds == {"compare-run", "adapt-cell"}
     bad = {path.relative_to(ROOT).as_posix(): _errors(json.loads(path.read_text())) for path in COMMITTED}
     assert {path: errors for path, errors in bad.items() if errors} == {}
+
+
+def test_the_schema_names_every_arm_adapt_can_run() -> None:
+    arms = json.loads(SCHEMA_FILE.read_text())["$defs"]["adapt-cell"]["properties"]["arm"]["enum"]
+    assert sorted(arms) == sorted(["baseline", *FINE_TUNING_ARMS, *CONTROL_ARMS])
 
 
 def test_every_committed_compare_record_still_verifies() -> None:
