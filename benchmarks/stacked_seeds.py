@@ -9,7 +9,10 @@ ParamTanh head on LunarLanderContinuous-v3, batch 256.
 
 The arithmetic limit: ``torch.utils.flop_counter`` counts the matrix-product FLOPs of one stacked update (per
 seed), and one large ``mm`` measures what this core does per second; their ratio is the most seed-updates per
-second any engine could reach here, and "of limit" is how far the engine's update is from it.
+second any engine could reach here, and "of limit" is how far the engine's update is from it. The ceiling adds
+what no engine batches, each seed's own environment step (SB3's ``DummyVecEnv`` and ``Monitor`` around the env,
+timed with the actions drawn beforehand): SB3's seconds per step over the limit's update seconds plus that step,
+per seed-step, is the most any engine's ratio could be here.
 
     python benchmarks/stacked_seeds.py                                   # [64, 64] and [400, 300], N = 1, 8, 16, 32
     python benchmarks/stacked_seeds.py --nets 64,64 --seeds 1 16 --steps 600 --repeats 3
@@ -148,6 +151,34 @@ def matmul_rate(size: int = 1024, repeats: int = 7) -> float:
     return 2 * size**3 / statistics.median(times)
 
 
+def env_step_seconds(make: Callable[[int], OffPolicyAlgorithm], steps: int = 2000) -> float:
+    """Seconds per step of one model's own environment (``model.env``: SB3's ``DummyVecEnv`` and ``Monitor``), with
+    actions drawn beforehand, so that only the step is timed (median of five runs of ``steps // 5``)."""
+    env = make(0).get_env()
+    assert env is not None
+    env.reset()
+    space = env.action_space
+    chunk = max(steps // 5, 1)
+    times = []
+    for _ in range(5):
+        actions = [np.array([space.sample()]) for _ in range(chunk)]
+        start = _now()
+        for action in actions:
+            env.step(action)  # DummyVecEnv resets an ended episode itself, as in learn
+        times.append((_now() - start) / chunk)
+    env.close()
+    return statistics.median(times)
+
+
+def ceiling(make: Callable[[int], OffPolicyAlgorithm], steps: int, warmup: int, limit: float, env_s: float) -> float:
+    """The seconds per seed-step below which no engine goes here: ``limit`` seed-updates per second for the
+    updates that ``steps`` steps with ``warmup`` of them random make, and ``env_s`` per environment step."""
+    model = make(0)
+    frequency = model.train_freq.frequency  # type: ignore[union-attr]
+    updates = (steps - warmup) // frequency * model.gradient_steps
+    return (updates / limit + steps * env_s) / steps
+
+
 def _faults() -> int:
     """Minor page faults of this process so far (pages the kernel mapped in on first touch)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -230,15 +261,17 @@ def _parser() -> argparse.ArgumentParser:
 COLLECTIONS: dict[str, tuple[bool, ...]] = {"batched": (True,), "per-model": (False,), "both": (True, False)}
 
 
-def _row(text: str, n: int, label: str, base: float, runs: list[tuple[float, float, float, float]]) -> float:
-    """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults) and SB3's median
-    rate ``base``; returns the engine's median rate. "outside ms": milliseconds per seed-step outside the update
-    (collection, mostly), the median over the runs."""
+def _row(
+    text: str, n: int, label: str, base: float, floor_s: float, runs: list[tuple[float, float, float, float]]
+) -> float:
+    """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults), SB3's median rate
+    ``base`` and the seconds per seed-step no engine goes below, ``floor_s``; returns the engine's median rate.
+    "outside ms": milliseconds per seed-step outside the update (collection, mostly), the median over the runs."""
     ours = statistics.median(run[0] for run in runs)
     outside = statistics.median((1 - run[1]) / run[0] * 1e3 for run in runs)
     print(
         f"{text:>9} {n:>3} {label:>10} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
-        f"{statistics.median(run[1] for run in runs):>9.0%} {outside:>11.3f} "
+        f"{1 / (base * floor_s):>8.2f} {statistics.median(run[1] for run in runs):>9.0%} {outside:>11.3f} "
         f"{statistics.median(run[2] for run in runs):>8.0%} {statistics.median(run[3] for run in runs):>13.1f}"
     )
     return ours
@@ -269,16 +302,23 @@ def main() -> None:
     print("each seed's own steps per second; ratio: the engine's seed-steps per second over SB3's steps per second.")
     print("outside ms: the engine's milliseconds per seed-step outside the update (collection, mostly).")
     print("of limit: the engine's seed-updates per second inside the update over the arithmetic limit (see --help).")
+    print("ceiling: the most any engine's ratio could be here, from the limit and the env's own step (see --help).")
     print("faults: minor page faults per step (SB3: per step of its seed; engine: per step of all N seeds together).")
     collections = COLLECTIONS[args.collection]
     for text, label, net in _nets(args):
         make = _factory(args, net)
         flops = update_flops(make, args.warmup)
         limit = rate / flops
+        env_s = env_step_seconds(make)
+        floor_s = ceiling(make, args.steps, args.warmup, limit, env_s)
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
+            f"{'':>9} the env's own step: {env_s * 1e3:.3f} ms; "
+            f"no engine goes below {floor_s * 1e3:.3f} ms per seed-step"
+        )
+        print(
             f"{'net':>9} {'N':>3} {'collection':>10} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} "
-            f"{'ratio':>6} {'in update':>10} {'outside ms':>11} {'of limit':>9} {'engine faults':>13}"
+            f"{'ratio':>6} {'ceiling':>8} {'in update':>10} {'outside ms':>11} {'of limit':>9} {'engine faults':>13}"
         )
         for n in args.seeds:
             sb3, sb3_faults = [], []
@@ -292,7 +332,10 @@ def main() -> None:
                     of_limit = n * (args.steps - args.warmup) / update_seconds / limit
                     runs[flag].append((engine_rate, in_update, of_limit, faults))
             base = statistics.median(sb3)
-            rates = {flag: _row(text, n, "batched" if flag else "per-model", base, runs[flag]) for flag in collections}
+            rates = {
+                flag: _row(text, n, "batched" if flag else "per-model", base, floor_s, runs[flag])
+                for flag in collections
+            }
             gain = f"; batched over per-model: {rates[True] / rates[False]:.2f}x" if len(rates) == 2 else ""
             print(f"{'':>14}SB3 faults per step: {statistics.median(sb3_faults):.1f}{gain}")
 
