@@ -14,9 +14,9 @@ from sb3_paramact.stacked.allocator import on_glibc
 
 glibc = pytest.mark.skipif(not on_glibc(), reason="the setting is glibc's malloc")
 
-#: In a fresh process, after ``keep_freed_memory`` or not: whether a 24 MiB tensor is a block of its own mapped
-#: from the system (glibc's ``mallinfo2().hblks``), and the page faults per round of eight 1 MiB tensors made and
-#: freed (8 x 256 pages touched per round).
+#: In a fresh process, after ``keep_freed_memory`` or not: whether a 24 MiB and a 64 MiB tensor (above glibc's
+#: largest mmap threshold) are blocks of their own mapped from the system (glibc's ``mallinfo2().hblks``), and the
+#: page faults per round of eight 1 MiB tensors made and freed (8 x 256 pages touched per round).
 PROBE = """
 import ctypes, json, resource, sys
 import torch as th
@@ -32,6 +32,10 @@ before = mallinfo2().hblks
 large = th.ones(6 * 2**18)
 mapped = mallinfo2().hblks - before
 del large
+before = mallinfo2().hblks
+huge = th.ones(16 * 2**20)
+mapped_huge = mallinfo2().hblks - before
+del huge
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(5):
@@ -41,7 +45,7 @@ start = faults()
 for _ in range(50):
     blocks = [th.ones(2**18) for _ in range(8)]
     del blocks
-print(json.dumps({"mapped": mapped, "faults": (faults() - start) / 50}))
+print(json.dumps({"mapped": mapped, "mapped_huge": mapped_huge, "faults": (faults() - start) / 50}))
 """
 
 
@@ -56,6 +60,8 @@ def test_large_blocks_come_from_the_heap_and_freed_ones_are_reused() -> None:
     # glibc maps a block this large from the system (its threshold starts at 128 KiB and adapts only to blocks
     # freed before); kept, it comes from the heap
     assert default["mapped"] == 1 and tuned["mapped"] == 0
+    # above the largest threshold glibc maps every block, unless mapping is off
+    assert default["mapped_huge"] == 1 and tuned["mapped_huge"] == 0
     # Without the setting the faults depend on the heap's layout (2016 per round measured, 0 in another process
     # whose heap top was held by a later block); with it, freed memory is always reused.
     assert tuned["faults"] < 0.05 * 8 * 256

@@ -5,7 +5,9 @@ A stacked update allocates and frees tensors N times the size of one seed's, doz
 its heap back to the system above its trim threshold (whether it can depends on what lies above the freed block),
 so such tensors often come back as new pages, each one faulted in and zeroed by the kernel: about 550 minor page
 faults per update at N = 16 in the engine's processes measured (``benchmarks/stacked_allocator.py``). With both
-thresholds raised, blocks below 32 MiB come from the heap and freed ones are reused: a handful of faults.
+thresholds raised and no block mapped on its own, blocks of any size come from the heap and freed ones are reused:
+a handful of faults. (The mmap threshold stops at 32 MiB; CrossQ's wide critic at N = 16 makes tensors of 32 MiB
+and more, which faulted about 61,000 pages per step with the threshold alone.)
 The numbers computed are the same; only where the memory comes from changes. SB3 training one seed allocates
 tensors below the thresholds and faults less than one page per step either way.
 """
@@ -18,7 +20,8 @@ import platform
 #: glibc's ``mallopt`` parameters (malloc.h).
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
-#: Blocks up to this size come from the heap (glibc's largest mmap threshold on 64-bit systems).
+_M_MMAP_MAX = -4
+#: glibc's largest mmap threshold on 64-bit systems: blocks above it are mapped on their own unless mapping is off.
 MMAP_THRESHOLD = 32 * 2**20
 #: Freed memory at the top of the heap that the process keeps before giving it back.
 TRIM_THRESHOLD = 512 * 2**20
@@ -30,11 +33,13 @@ def on_glibc() -> bool:
 
 
 def keep_freed_memory() -> bool:
-    """Raise glibc malloc's mmap and trim thresholds for this process; return whether they were set.
+    """Raise glibc malloc's mmap and trim thresholds for this process and map no block on its own; return whether
+    all three were set.
 
     Process-wide and not undone (malloc then keeps its thresholds fixed instead of adjusting them): later blocks of
-    up to :data:`MMAP_THRESHOLD` come from the heap, and up to :data:`TRIM_THRESHOLD` of freed memory stays with the
-    process. False, changing nothing, where the C library is not glibc (musl, macOS, Windows).
+    any size come from the heap (glibc still maps memory where the heap cannot grow), and up to
+    :data:`TRIM_THRESHOLD` of freed memory stays with the process. False, changing nothing, where the C library is
+    not glibc (musl, macOS, Windows).
     """
     if not on_glibc():
         return False
@@ -43,4 +48,5 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    settings = ((_M_MMAP_THRESHOLD, MMAP_THRESHOLD), (_M_TRIM_THRESHOLD, TRIM_THRESHOLD), (_M_MMAP_MAX, 0))
+    return all([bool(mallopt(parameter, value)) for parameter, value in settings])
