@@ -170,7 +170,9 @@ def env_step_seconds(make: Callable[[int], OffPolicyAlgorithm], steps: int = 200
     return statistics.median(times)
 
 
-def ceiling(make: Callable[[int], OffPolicyAlgorithm], steps: int, warmup: int, limit: float, env_s: float) -> float:
+def least_seconds_per_step(
+    make: Callable[[int], OffPolicyAlgorithm], steps: int, warmup: int, limit: float, env_s: float
+) -> float:
     """The seconds per seed-step below which no engine goes here: ``limit`` seed-updates per second for the
     updates that ``steps`` steps with ``warmup`` of them random make, and ``env_s`` per environment step."""
     model = make(0)
@@ -310,7 +312,7 @@ def main() -> None:
         flops = update_flops(make, args.warmup)
         limit = rate / flops
         env_s = env_step_seconds(make)
-        floor_s = ceiling(make, args.steps, args.warmup, limit, env_s)
+        floor_s = least_seconds_per_step(make, args.steps, args.warmup, limit, env_s)
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
             f"{'':>9} the env's own step: {env_s * 1e3:.3f} ms; "
