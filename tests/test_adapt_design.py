@@ -250,3 +250,21 @@ def test_the_critic_warmup_holds_the_actor_of_stochastic_heads(tmp_path: Path, a
         assert at[("head_only", 100)] == at[("full", 100)] == at[("no_adaptation", 0)]
         assert at[("control_full", 100)] == at[("before_change", 0)]
     assert {arm for arm, _ in at} >= {"control_head_only", "control_full"}
+
+
+def test_the_committed_40_seed_grid_s_summary_and_table_rebuild_from_its_records(tmp_path: Path) -> None:
+    import shutil
+
+    from sb3_paramact.experiments.adapt.cells import open_store
+    from sb3_paramact.experiments.adapt.report import result_rows, summary_table, write_csv
+
+    folder = ROOT / "results" / "paper-lite-adapt-40"
+    copy = tmp_path / folder.name
+    shutil.copytree(folder, copy)
+    config = AdaptConfig.from_dict(json.loads((copy / "config.json").read_text()))
+    store = open_store(copy)
+    assert len(store.records()) == len(config.variants) * len(config.seeds) * len(config.cell_arms) == 400
+    rows = result_rows(config, store)
+    assert summary_table(config, rows, store.records()) + "\n" == (folder / "summary.md").read_text()
+    write_csv(tmp_path / "results.csv", rows)
+    assert (tmp_path / "results.csv").read_bytes() == (folder / "results.csv").read_bytes()
