@@ -151,10 +151,10 @@ def matmul_rate(size: int = 1024, repeats: int = 7) -> float:
     return 2 * size**3 / statistics.median(times)
 
 
-def env_step_seconds(make: Callable[[int], OffPolicyAlgorithm], steps: int = 2000) -> float:
+def env_step_seconds(model: OffPolicyAlgorithm, steps: int = 2000) -> float:
     """Seconds per step of one model's own environment (``model.env``: SB3's ``DummyVecEnv`` and ``Monitor``), with
     actions drawn beforehand, so that only the step is timed (median of five runs of ``steps // 5``)."""
-    env = make(0).get_env()
+    env = model.get_env()
     assert env is not None
     env.reset()
     space = env.action_space
@@ -170,12 +170,9 @@ def env_step_seconds(make: Callable[[int], OffPolicyAlgorithm], steps: int = 200
     return statistics.median(times)
 
 
-def least_seconds_per_step(
-    make: Callable[[int], OffPolicyAlgorithm], steps: int, warmup: int, limit: float, env_s: float
-) -> float:
+def least_seconds_per_step(model: OffPolicyAlgorithm, steps: int, warmup: int, limit: float, env_s: float) -> float:
     """The seconds per seed-step below which no engine goes here: ``limit`` seed-updates per second for the
     updates that ``steps`` steps with ``warmup`` of them random make, and ``env_s`` per environment step."""
-    model = make(0)
     frequency = model.train_freq.frequency  # type: ignore[union-attr]
     updates = (steps - warmup) // frequency * model.gradient_steps
     return (updates / limit + steps * env_s) / steps
@@ -311,8 +308,9 @@ def main() -> None:
         make = _factory(args, net)
         flops = update_flops(make, args.warmup)
         limit = rate / flops
-        env_s = env_step_seconds(make)
-        floor_s = least_seconds_per_step(make, args.steps, args.warmup, limit, env_s)
+        model = make(0)  # one model's env and train settings
+        env_s = env_step_seconds(model)
+        floor_s = least_seconds_per_step(model, args.steps, args.warmup, limit, env_s)
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
             f"{'':>9} the env's own step: {env_s * 1e3:.3f} ms; "
