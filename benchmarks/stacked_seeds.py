@@ -8,11 +8,13 @@ stacked update is shown apart, to say where the time goes. The default setting i
 ParamTanh head on LunarLanderContinuous-v3, batch 256.
 
 The arithmetic limit: ``torch.utils.flop_counter`` counts the matrix-product FLOPs of one stacked update (per
-seed), and one large ``mm`` measures what this core does per second; their ratio is the most seed-updates per
-second any engine could reach here, and "of limit" is how far the engine's update is from it. The ceiling adds
-what no engine batches, each seed's own environment step (SB3's ``DummyVecEnv`` and ``Monitor`` around the env,
-timed with the actions drawn beforehand): SB3's seconds per step over the limit's update seconds plus that step,
-per seed-step, is the most any engine's ratio could be here.
+seed), and one large ``mm`` measures what this core does per second at best (the fastest of 15); their ratio is
+the most seed-updates per second any engine could reach here, and "of limit" is how far the engine's update is
+from it. The ceiling adds what no engine batches, each seed's own environment step (SB3's ``DummyVecEnv`` and
+``Monitor`` around the env, timed with the actions drawn beforehand): SB3's seconds per step over the limit's
+update seconds plus that step, per seed-step, is the most any engine's ratio could be here. "needs" turns it
+round: with the engine's measured time outside the update, the share of the limit at which its update would have
+to run for the ratio to reach ``--target`` (4 by default); over 100 %, no update could.
 
     python benchmarks/stacked_seeds.py                                   # [64, 64] and [400, 300], N = 1, 8, 16, 32
     python benchmarks/stacked_seeds.py --nets 64,64 --seeds 1 16 --steps 600 --repeats 3
@@ -29,6 +31,7 @@ import statistics
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from importlib import import_module
 from typing import Any
 
@@ -139,8 +142,9 @@ def update_flops(make: Callable[[int], OffPolicyAlgorithm], warmup: int, updates
     return sum(counts) / max(len(counts), 1)
 
 
-def matmul_rate(size: int = 1024, repeats: int = 7) -> float:
-    """FLOPs per second of one ``size`` x ``size`` float32 ``mm`` on this thread (median of ``repeats``)."""
+def matmul_rate(size: int = 1024, repeats: int = 15) -> float:
+    """FLOPs per second of one ``size`` x ``size`` float32 ``mm`` on this thread: the fastest of ``repeats``, since a
+    limit is what the core does at best (a busy spell of the machine only slows a run down)."""
     a, b = th.randn(size, size), th.randn(size, size)
     th.mm(a, b)
     times = []
@@ -148,7 +152,7 @@ def matmul_rate(size: int = 1024, repeats: int = 7) -> float:
         start = time.perf_counter()
         th.mm(a, b)
         times.append(time.perf_counter() - start)
-    return 2 * size**3 / statistics.median(times)
+    return 2 * size**3 / min(times)
 
 
 def env_step_seconds(model: OffPolicyAlgorithm, steps: int = 2000) -> float:
@@ -170,12 +174,28 @@ def env_step_seconds(model: OffPolicyAlgorithm, steps: int = 2000) -> float:
     return statistics.median(times)
 
 
+def updates_per_step(model: OffPolicyAlgorithm, steps: int, warmup: int) -> float:
+    """The gradient steps per environment step of a run of ``steps`` steps, ``warmup`` of them random."""
+    frequency = model.train_freq.frequency  # type: ignore[union-attr]
+    return (steps - warmup) // frequency * model.gradient_steps / steps
+
+
 def least_seconds_per_step(model: OffPolicyAlgorithm, steps: int, warmup: int, limit: float, env_s: float) -> float:
     """The seconds per seed-step below which no engine goes here: ``limit`` seed-updates per second for the
     updates that ``steps`` steps with ``warmup`` of them random make, and ``env_s`` per environment step."""
-    frequency = model.train_freq.frequency  # type: ignore[union-attr]
-    updates = (steps - warmup) // frequency * model.gradient_steps
-    return (updates / limit + steps * env_s) / steps
+    return updates_per_step(model, steps, warmup) / limit + env_s
+
+
+def needed_share_of_limit(target: float, base: float, outside_s: float, updates: float, limit: float) -> float:
+    """The share of the arithmetic limit at which the update must run for the engine's ratio to reach ``target``,
+    with the rest of its work at ``outside_s`` seconds per seed-step; inf where that rest alone is too slow.
+
+    :param base: SB3's steps per second
+    :param updates: Gradient steps per environment step (:func:`updates_per_step`)
+    :param limit: The arithmetic limit, seed-updates per second
+    """
+    left = 1 / (target * base) - outside_s  # seconds per seed-step left for the update
+    return updates / (limit * left) if left > 0 else float("inf")
 
 
 def _faults() -> int:
@@ -253,6 +273,9 @@ def _parser() -> argparse.ArgumentParser:
         default="wall",
         help="wall: elapsed seconds; cpu: this process's CPU seconds (steadier where other jobs share the cores)",
     )
+    parser.add_argument(
+        "--target", type=float, default=4.0, help="the ratio that the needs column is worked out for (default 4)"
+    )
     return parser
 
 
@@ -260,18 +283,36 @@ def _parser() -> argparse.ArgumentParser:
 COLLECTIONS: dict[str, tuple[bool, ...]] = {"batched": (True,), "per-model": (False,), "both": (True, False)}
 
 
+@dataclass(frozen=True)
+class Bounds:
+    """What limits one network's rows: the seconds per seed-step no engine goes below, the gradient steps per
+    environment step, the arithmetic limit (seed-updates per second) and the ratio asked for (``--target``)."""
+
+    floor_s: float
+    updates: float
+    limit: float
+    target: float
+
+
+def _share(share: float) -> str:
+    return "none" if share == float("inf") else f"{share:.0%}"
+
+
 def _row(
-    text: str, n: int, label: str, base: float, floor_s: float, runs: list[tuple[float, float, float, float]]
+    text: str, n: int, label: str, base: float, bounds: Bounds, runs: list[tuple[float, float, float, float]]
 ) -> float:
-    """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults), SB3's median rate
-    ``base`` and the seconds per seed-step no engine goes below, ``floor_s``; returns the engine's median rate.
-    "outside ms": milliseconds per seed-step outside the update (collection, mostly), the median over the runs."""
+    """Print one table row from the engine's ``runs`` (rate, update share, of limit, faults) and SB3's median rate
+    ``base``; returns the engine's median rate. "outside ms": milliseconds per seed-step outside the update
+    (collection, mostly), the median over the runs; "needs": the share of the limit at which the update would
+    have to run, with that outside time, for the ratio to reach the target."""
     ours = statistics.median(run[0] for run in runs)
-    outside = statistics.median((1 - run[1]) / run[0] * 1e3 for run in runs)
+    outside = statistics.median((1 - run[1]) / run[0] for run in runs)
+    needs = needed_share_of_limit(bounds.target, base, outside, bounds.updates, bounds.limit)
     print(
         f"{text:>9} {n:>3} {label:>10} {base:>12.1f} {ours:>20.1f} {ours / n:>9.1f} {ours / base:>6.2f} "
-        f"{1 / (base * floor_s):>8.2f} {statistics.median(run[1] for run in runs):>9.0%} {outside:>11.3f} "
-        f"{statistics.median(run[2] for run in runs):>8.0%} {statistics.median(run[3] for run in runs):>13.1f}"
+        f"{1 / (base * bounds.floor_s):>8.2f} {statistics.median(run[1] for run in runs):>9.0%} "
+        f"{outside * 1e3:>11.3f} {statistics.median(run[2] for run in runs):>8.0%} {_share(needs):>6} "
+        f"{statistics.median(run[3] for run in runs):>13.1f}"
     )
     return ours
 
@@ -279,6 +320,8 @@ def _row(
 def main() -> None:
     parser = _parser()
     args = parser.parse_args()
+    if args.target <= 0:
+        parser.error(f"--target must be above 0, got {args.target}")
     if args.steps <= args.warmup:
         parser.error(f"--steps ({args.steps}) must exceed --warmup ({args.warmup})")
     bad = [text for text in args.nets if text != "zoo" and not all(p.isdigit() for p in text.split(","))]
@@ -302,6 +345,10 @@ def main() -> None:
     print("outside ms: the engine's milliseconds per seed-step outside the update (collection, mostly).")
     print("of limit: the engine's seed-updates per second inside the update over the arithmetic limit (see --help).")
     print("ceiling: the most any engine's ratio could be here, from the limit and the env's own step (see --help).")
+    print(
+        f"needs: the share of the limit the update would need, with this outside time, for a ratio of {args.target:g} "
+        "(over 100 %: none can; none: the outside time alone is too slow)."
+    )
     print("faults: minor page faults per step (SB3: per step of its seed; engine: per step of all N seeds together).")
     collections = COLLECTIONS[args.collection]
     for text, label, net in _nets(args):
@@ -311,6 +358,7 @@ def main() -> None:
         model = make(0)  # one model's env and train settings
         env_s = env_step_seconds(model)
         floor_s = least_seconds_per_step(model, args.steps, args.warmup, limit, env_s)
+        bounds = Bounds(floor_s, updates_per_step(model, args.steps, args.warmup), limit, args.target)
         print(f"{label}: {flops / 1e6:.2f} MFLOP of matrix products per seed-update; limit {limit:.0f} seed-updates/s")
         print(
             f"{'':>9} the env's own step: {env_s * 1e3:.3f} ms; "
@@ -318,7 +366,8 @@ def main() -> None:
         )
         print(
             f"{'net':>9} {'N':>3} {'collection':>10} {'SB3 steps/s':>12} {'engine seed-steps/s':>20} {'per seed':>9} "
-            f"{'ratio':>6} {'ceiling':>8} {'in update':>10} {'outside ms':>11} {'of limit':>9} {'engine faults':>13}"
+            f"{'ratio':>6} {'ceiling':>8} {'in update':>10} {'outside ms':>11} {'of limit':>9} {'needs':>6} "
+            f"{'engine faults':>13}"
         )
         for n in args.seeds:
             sb3, sb3_faults = [], []
@@ -333,7 +382,7 @@ def main() -> None:
                     runs[flag].append((engine_rate, in_update, of_limit, faults))
             base = statistics.median(sb3)
             rates = {
-                flag: _row(text, n, "batched" if flag else "per-model", base, floor_s, runs[flag])
+                flag: _row(text, n, "batched" if flag else "per-model", base, bounds, runs[flag])
                 for flag in collections
             }
             gain = f"; batched over per-model: {rates[True] / rates[False]:.2f}x" if len(rates) == 2 else ""
