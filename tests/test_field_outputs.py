@@ -4,6 +4,7 @@ TensorBoard HParams (read back from the event files), and records that follow th
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import os
 import pickle
@@ -179,7 +180,9 @@ def test_each_run_logs_its_settings_and_test_score_as_tensorboard_hparams(grid: 
             assert last.step == STEPS and last.value == pytest.approx(record[field], rel=1e-6)
 
 
+@functools.cache
 def _validator() -> Any:
+    """The schema's validator, checked and built once: a check per record made the committed records' test slow."""
     jsonschema = pytest.importorskip("jsonschema")
     schema = json.loads(SCHEMA_FILE.read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
