@@ -136,10 +136,19 @@ def test_no_extra_requires_what_no_code_imports() -> None:
 
 def test_the_test_and_lint_tools_are_a_dependency_group_not_an_extra() -> None:
     extras = PYPROJECT["project"]["optional-dependencies"]
-    tools = {"pytest", "pytest-timeout", "ruff", "mypy", "types-pyyaml"}
+    tools = {"pytest", "pytest-timeout", "pytest-xdist", "ruff", "mypy", "types-pyyaml"}
     assert "tests" not in extras and not tools & {name for deps in extras.values() for name in _names(deps)}
     assert tools <= set(_names(PYPROJECT["dependency-groups"]["dev"]))
     assert "rliable" in _names(PYPROJECT["dependency-groups"]["dev"])  # the tests read scores.npz with it
+
+
+def test_the_ci_runs_the_readme_s_test_command() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    (setup,) = [line for line in readme.splitlines() if "python -m pytest" in line]
+    command = setup[setup.index("python -m pytest") :]
+    assert command.startswith("python -m pytest -q -n auto")  # every core: the suite takes half the time on two
+    assert ci.rstrip().splitlines()[-1] == command
 
 
 def test_the_ci_installs_every_extra_and_the_dev_group() -> None:

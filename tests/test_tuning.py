@@ -387,6 +387,7 @@ def test_rl_zoo3_trains_the_tuned_entry(studies: dict[str, Study], tmp_path: Pat
     assert model.lr_schedule(1.0) == pytest.approx(entry["learning_rate"])
 
 
+@pytest.mark.xdist_group("wheel-build")  # pip builds in the checkout's build/: one at a time
 @pytest.mark.slow
 def test_optimize_runs_from_the_installed_wheel(tmp_path: Path) -> None:
     """From the installed wheel (not the checkout): the search draws the head's values, ``tuned`` reads them."""

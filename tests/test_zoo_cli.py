@@ -269,6 +269,7 @@ def test_hyperparams_command(capsys: pytest.CaptureFixture[str]) -> None:
         assert message in capsys.readouterr().err
 
 
+@pytest.mark.xdist_group("wheel-build")  # pip builds in the checkout's build/: one at a time
 def test_wheel_ships_the_registry(tmp_path: Path) -> None:
     """``pip install .`` (not editable) puts the YAML files inside the package, where the command finds them."""
     wheels, site = tmp_path / "wheels", tmp_path / "site"
