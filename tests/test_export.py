@@ -49,6 +49,9 @@ try:
 except ImportError:  # the `contrib` (or `zoo`) extra brings it; without it the TQC and CrossQ forms are left out
     TQC = CAPSTQC = CrossQ = None
 
+#: One xdist worker runs the whole module: each form is built and exported once, for all the tests that use it.
+pytestmark = pytest.mark.xdist_group("export")
+
 LOW, HIGH = [-2.0, 0.0], [1.0, 5.0]
 ATOL = 1e-5
 BATCH = 9
@@ -239,13 +242,15 @@ class Exported:
     random: Any
 
 
-@pytest.fixture(scope="module", params=MODEL_LIST, ids=lambda form: form.id)
-def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Exported:
-    """A model of each form, exported to ONNX from Python and to TorchScript by the CLI from its saved zip.
+#: Each form's export, made once per test process: the per-form tests and the fresh-process test share them.
+_EXPORTED: dict[str, Exported] = {}
 
-    A parameterised head is exported with its ``k`` and ``x0`` outputs.
-    """
-    form: Form = request.param
+
+def export_form(form: Form, tmp_path_factory: pytest.TempPathFactory) -> Exported:
+    """A model of ``form``, exported to ONNX from Python and to TorchScript by the CLI from its saved zip (made
+    once per form). A parameterised head is exported with its ``k`` and ``x0`` outputs."""
+    if form.id in _EXPORTED:
+        return _EXPORTED[form.id]
     folder = tmp_path_factory.mktemp("export")
     model = build(form, make_env(form.obs))
     model.save(folder / "model.zip")
@@ -255,7 +260,20 @@ def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
     assert cli_main([*args, *(["--activation-params"] if has_param_head(form) else [])]) == 0
     real = real_observations(model, BATCH)
     rand = random_observations(model.observation_space, BATCH, seed=1)
-    return Exported(form, model, onnx_path, ts_path, real, rand)
+    _EXPORTED[form.id] = Exported(form, model, onnx_path, ts_path, real, rand)
+    return _EXPORTED[form.id]
+
+
+@pytest.fixture(scope="module", params=MODEL_LIST, ids=lambda form: form.id)
+def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Exported:
+    """Each form's export (:func:`export_form`)."""
+    return export_form(request.param, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def every_exported(tmp_path_factory: pytest.TempPathFactory) -> list[Exported]:
+    """Every form's export, in ``MODEL_LIST``'s order."""
+    return [export_form(form, tmp_path_factory) for form in MODEL_LIST]
 
 
 def run_onnx(path: Path, obs: Any) -> np.ndarray:
@@ -305,78 +323,126 @@ def test_metadata(exported: Exported) -> None:
     assert meta["baked_in"]["unscale_action"] is True
 
 
+#: Both scripts take a JSON list of [file, job] pairs, the output and the inputs ``.npz``: each file runs on the
+#: input sets named ``job/<set>/<i>``, and its outputs are written as ``job/<set>/<j>``.
 FRESH_TORCH = """
+import json
 import sys
 import numpy as np
 import torch
-module = torch.jit.load(sys.argv[1])
+with open(sys.argv[1]) as listing:
+    jobs = json.load(listing)
 outputs = {}
 with np.load(sys.argv[3]) as sets, torch.no_grad():
-    for name in sorted({key.split("/")[0] for key in sets.files}):
-        count = sum(key.startswith(name + "/") for key in sets.files)
-        inputs = [torch.from_numpy(sets[f"{name}/{i}"]) for i in range(count)]
-        out = module(*inputs)
-        for j, tensor in enumerate(out if isinstance(out, tuple) else (out,)):
-            outputs[f"{name}/{j}"] = tensor.numpy()
+    for path, job in jobs:
+        module = torch.jit.load(path)
+        for name in sorted({key.split("/")[1] for key in sets.files if key.startswith(job + "/")}):
+            prefix = f"{job}/{name}/"
+            count = sum(key.startswith(prefix) for key in sets.files)
+            inputs = [torch.from_numpy(sets[f"{prefix}{i}"]) for i in range(count)]
+            out = module(*inputs)
+            for j, tensor in enumerate(out if isinstance(out, tuple) else (out,)):
+                outputs[f"{prefix}{j}"] = tensor.numpy()
 np.savez(sys.argv[2], **outputs)
 assert not {"sb3_paramact", "stable_baselines3", "gymnasium", "onnxruntime"} & set(sys.modules), sorted(sys.modules)
 """
 FRESH_ONNX = """
+import json
 import sys
 import numpy as np
 import onnxruntime
-session = onnxruntime.InferenceSession(sys.argv[1], providers=["CPUExecutionProvider"])
+with open(sys.argv[1]) as listing:
+    jobs = json.load(listing)
 outputs = {}
 with np.load(sys.argv[3]) as sets:
-    for name in sorted({key.split("/")[0] for key in sets.files}):
-        feeds = {i.name: sets[f"{name}/{n}"] for n, i in enumerate(session.get_inputs())}
-        for j, array in enumerate(session.run(None, feeds)):
-            outputs[f"{name}/{j}"] = array
+    for path, job in jobs:
+        session = onnxruntime.InferenceSession(path, providers=["CPUExecutionProvider"])
+        for name in sorted({key.split("/")[1] for key in sets.files if key.startswith(job + "/")}):
+            feeds = {i.name: sets[f"{job}/{name}/{n}"] for n, i in enumerate(session.get_inputs())}
+            for j, array in enumerate(session.run(None, feeds)):
+                outputs[f"{job}/{name}/{j}"] = array
 np.savez(sys.argv[2], **outputs)
 assert not {"sb3_paramact", "stable_baselines3", "gymnasium", "torch"} & set(sys.modules), sorted(sys.modules)
 """
 
+Sets = dict[str, list[np.ndarray]]
 
-def run_fresh(script: str, path: Path, sets: dict[str, list[np.ndarray]], folder: Path) -> dict[str, list[np.ndarray]]:
-    """Run ``script`` in a new Python process on each named set of inputs; return the outputs of each set."""
-    inputs = folder / "inputs.npz"
-    np.savez(inputs, **{f"{name}/{i}": array for name, arrays in sets.items() for i, array in enumerate(arrays)})
-    out = folder / "out.npz"
-    result = subprocess.run(
-        [sys.executable, "-c", script, str(path), str(out), str(inputs)], capture_output=True, text=True
-    )
+
+def run_fresh(script: str, jobs: dict[str, tuple[Path, Sets]], folder: Path) -> dict[str, Sets]:
+    """Run ``script`` in one new Python process on each job's file and named input sets; return each job's outputs
+    per set (one process for every file: starting one per file took minutes)."""
+    inputs, out, listing = folder / "inputs.npz", folder / "out.npz", folder / "jobs.json"
+    arrays = {
+        f"{job}/{name}/{i}": array
+        for job, (_, sets) in jobs.items()
+        for name, values in sets.items()
+        for i, array in enumerate(values)
+    }
+    np.savez(inputs, **arrays)  # type: ignore[arg-type]
+    listing.write_text(json.dumps([[str(path), job] for job, (path, _) in jobs.items()]))
+    command = [sys.executable, "-c", script, str(listing), str(out), str(inputs)]
+    result = subprocess.run(command, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     with np.load(out) as data:
-        count = {name: sum(key.startswith(name + "/") for key in data.files) for name in sets}
-        return {name: [data[f"{name}/{j}"] for j in range(count[name])] for name in sets}
+        found: dict[str, Sets] = {}
+        for job, (_, sets) in jobs.items():
+            found[job] = {}
+            for name in sets:
+                prefix = f"{job}/{name}/"
+                found[job][name] = [data[f"{prefix}{j}"] for j in range(sum(k.startswith(prefix) for k in data.files))]
+        return found
 
 
-@pytest.mark.parametrize("file_format", ["onnx", "torchscript"])
-def test_fresh_process_equals_predict(exported: Exported, file_format: str, tmp_path: Path) -> None:
-    """Each file loads alone in a new process (torch only, or onnxruntime only): its action equals ``predict``,
-    and its ``k`` and ``x0`` (for a parameterised head) the actor's ``activation_parameters``, at batch 1 and N."""
-    path = exported.onnx if file_format == "onnx" else exported.torchscript
-    meta = read_metadata(path)
-    observations = {
-        "real": exported.real,
-        "random": exported.random,
-        "one": take(exported.random, 1),
-    }
-    sets = {name: as_inputs(obs, meta) for name, obs in observations.items()}
-    outputs = run_fresh(FRESH_ONNX if file_format == "onnx" else FRESH_TORCH, path, sets, tmp_path)
-    model = exported.model
+def _fresh_failures(exported: Exported, meta: dict[str, Any], got: Sets, observations: dict[str, Any]) -> list[str]:
+    """What differs between a file's outputs in the fresh process and ``predict`` (and the head's ``k``, ``x0``)."""
+    model, failures = exported.model, []
     for name, obs in observations.items():
-        got = outputs[name]
-        assert len(got) == len(meta["outputs"])
-        np.testing.assert_allclose(got[0], model.predict(obs, deterministic=True)[0], rtol=0, atol=ATOL)
+        outputs = got[name]
+        if len(outputs) != len(meta["outputs"]):
+            failures.append(f"{name}: {len(outputs)} outputs, the metadata names {meta['outputs']}")
+            continue
+        expected = [model.predict(obs, deterministic=True)[0]]
         if has_param_head(exported.form):
             obs_tensor, _ = model.policy.obs_to_tensor(obs)
             with th.no_grad():
                 k, x0 = (t.numpy() for t in model.actor.activation_parameters(obs_tensor))
-            if name != "one":
-                assert np.ptp(k) > 1e-4 and np.ptp(x0) > 1e-4  # trained: not the constant initial head
-            np.testing.assert_allclose(got[1], k, rtol=0, atol=ATOL)
-            np.testing.assert_allclose(got[2], x0, rtol=0, atol=ATOL)
+            if name != "one" and not (np.ptp(k) > 1e-4 and np.ptp(x0) > 1e-4):
+                failures.append(f"{name}: k and x0 do not vary: the head looks untrained")
+            expected += [k, x0]
+        for label, value, reference in zip(("action", "k", "x0"), outputs, expected, strict=False):
+            error = np.abs(value - reference).max()
+            if value.shape != reference.shape or not error <= ATOL:
+                failures.append(f"{name}: {label} differs (shape {value.shape} vs {reference.shape}, max {error:.2e})")
+    return failures
+
+
+@pytest.mark.parametrize("file_format", ["onnx", "torchscript"])
+def test_fresh_process_equals_predict(every_exported: list[Exported], file_format: str, tmp_path: Path) -> None:
+    """Every form's file loads alone in a new process (torch only, or onnxruntime only): its action equals
+    ``predict``, and its ``k`` and ``x0`` (for a parameterised head) the actor's ``activation_parameters``, at
+    batch 1 and N. One process runs every form's file, and the failures are named by form."""
+    jobs: dict[str, tuple[Path, Sets]] = {}
+    observations: dict[str, dict[str, Any]] = {}
+    for index, exported in enumerate(every_exported):
+        path = exported.onnx if file_format == "onnx" else exported.torchscript
+        meta = read_metadata(path)
+        job = f"form{index}"
+        observations[job] = {"real": exported.real, "random": exported.random, "one": take(exported.random, 1)}
+        jobs[job] = (path, {name: as_inputs(obs, meta) for name, obs in observations[job].items()})
+    outputs = run_fresh(FRESH_ONNX if file_format == "onnx" else FRESH_TORCH, jobs, tmp_path)
+    failures = {
+        exported.form.id: problems
+        for index, exported in enumerate(every_exported)
+        if (
+            problems := _fresh_failures(
+                exported,
+                read_metadata(jobs[f"form{index}"][0]),
+                outputs[f"form{index}"],
+                observations[f"form{index}"],
+            )
+        )
+    }
+    assert len(every_exported) == len(MODEL_LIST) and failures == {}
 
 
 @pytest.mark.parametrize("obs_kind", ["mlp", "dict"])
