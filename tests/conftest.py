@@ -43,9 +43,21 @@ def _starts_a_process(item: pytest.Item) -> bool:
     return any(call in source for call in _SUBPROCESS_CALLS)
 
 
+def _uses_a_module_fixture(item: pytest.Item) -> bool:
+    """Whether the test uses a fixture made once per module (a trained model, a finished grid)."""
+    info = getattr(item, "_fixtureinfo", None)
+    return info is not None and any(defs[-1].scope == "module" for defs in info.name2fixturedefs.values() if defs)
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark ``slow`` every end-to-end test and every test that starts a process (``-m "not slow"`` leaves them out)."""
+    """Mark ``slow`` every end-to-end test and every test that starts a process (``-m "not slow"`` leaves them out).
+
+    Under pytest-xdist (``--dist loadgroup``), the tests of a module that share a module fixture run in one worker,
+    so that the fixture is made once, not once per worker; a test's own ``xdist_group`` comes first.
+    """
     for item in items:
         module = getattr(item, "module", None)
         if (module is not None and module.__name__.rsplit(".", 1)[-1] in END_TO_END_MODULES) or _starts_a_process(item):
             item.add_marker(pytest.mark.slow)
+        if module is not None and item.get_closest_marker("xdist_group") is None and _uses_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(module.__name__))
