@@ -49,9 +49,6 @@ try:
 except ImportError:  # the `contrib` (or `zoo`) extra brings it; without it the TQC and CrossQ forms are left out
     TQC = CAPSTQC = CrossQ = None
 
-#: One xdist worker runs the whole module: each form is built and exported once, for all the tests that use it.
-pytestmark = pytest.mark.xdist_group("export")
-
 LOW, HIGH = [-2.0, 0.0], [1.0, 5.0]
 ATOL = 1e-5
 BATCH = 9
@@ -410,9 +407,10 @@ def _fresh_failures(exported: Exported, meta: dict[str, Any], got: Sets, observa
                 failures.append(f"{name}: k and x0 do not vary: the head looks untrained")
             expected += [k, x0]
         for label, value, reference in zip(("action", "k", "x0"), outputs, expected, strict=False):
-            error = np.abs(value - reference).max()
-            if value.shape != reference.shape or not error <= ATOL:
-                failures.append(f"{name}: {label} differs (shape {value.shape} vs {reference.shape}, max {error:.2e})")
+            if value.shape != reference.shape:
+                failures.append(f"{name}: {label} has shape {value.shape}, predict's {reference.shape}")
+            elif not np.abs(value - reference).max() <= ATOL:
+                failures.append(f"{name}: {label} differs by up to {np.abs(value - reference).max():.2e}")
     return failures
 
 
@@ -422,26 +420,19 @@ def test_fresh_process_equals_predict(every_exported: list[Exported], file_forma
     ``predict``, and its ``k`` and ``x0`` (for a parameterised head) the actor's ``activation_parameters``, at
     batch 1 and N. One process runs every form's file, and the failures are named by form."""
     jobs: dict[str, tuple[Path, Sets]] = {}
-    observations: dict[str, dict[str, Any]] = {}
-    for index, exported in enumerate(every_exported):
+    checks: list[tuple[Exported, dict[str, Any], dict[str, Any]]] = []  # each form's export, metadata, observations
+    for exported in every_exported:
         path = exported.onnx if file_format == "onnx" else exported.torchscript
         meta = read_metadata(path)
-        job = f"form{index}"
-        observations[job] = {"real": exported.real, "random": exported.random, "one": take(exported.random, 1)}
-        jobs[job] = (path, {name: as_inputs(obs, meta) for name, obs in observations[job].items()})
+        observations = {"real": exported.real, "random": exported.random, "one": take(exported.random, 1)}
+        jobs[exported.form.id] = (path, {name: as_inputs(obs, meta) for name, obs in observations.items()})
+        checks.append((exported, meta, observations))
     outputs = run_fresh(FRESH_ONNX if file_format == "onnx" else FRESH_TORCH, jobs, tmp_path)
-    failures = {
-        exported.form.id: problems
-        for index, exported in enumerate(every_exported)
-        if (
-            problems := _fresh_failures(
-                exported,
-                read_metadata(jobs[f"form{index}"][0]),
-                outputs[f"form{index}"],
-                observations[f"form{index}"],
-            )
-        )
-    }
+    failures = {}
+    for exported, meta, observations in checks:
+        problems = _fresh_failures(exported, meta, outputs[exported.form.id], observations)
+        if problems:
+            failures[exported.form.id] = problems
     assert len(every_exported) == len(MODEL_LIST) and failures == {}
 
 
